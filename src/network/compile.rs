@@ -125,7 +125,10 @@ pub fn real_logm(m: &DMatrix<f64>, name: &str) -> Result<DMatrix<f64>> {
         }
     }
     let eye = DMatrix::<f64>::identity(n, n);
+    // log(D⁻¹ M D) = D⁻¹ log(M) D: balancing first keeps the square roots accurate when the
+    // states have very different units (the bicycles' entries span 1e-3 … 5e2).
     let mut x = m.clone();
+    let d = nalgebra::linalg::balancing::balance_parlett_reinsch(&mut x);
     let mut s = 0u32;
     while (&x - &eye).norm() > 0.25 {
         if s > 60 {
@@ -137,14 +140,21 @@ pub fn real_logm(m: &DMatrix<f64>, name: &str) -> Result<DMatrix<f64>> {
         x = sqrtm_denman_beavers(&x, name)?;
         s += 1;
     }
-    let num = &x - &eye;
-    let den = (&x + &eye)
+    let mut log = log_near_identity(&x, name)? * 2f64.powi(s as i32);
+    nalgebra::linalg::balancing::unbalance(&mut log, &d);
+    Ok(log)
+}
+
+/// log X for X near I: 2 atanh((X − I)(X + I)⁻¹) by its series.
+fn log_near_identity(x: &DMatrix<f64>, name: &str) -> Result<DMatrix<f64>> {
+    let eye = DMatrix::<f64>::identity(x.nrows(), x.nrows());
+    let den = (x + &eye)
         .lu()
         .try_inverse()
         .ok_or_else(|| SpindleError::Singular {
-            name: format!("{name}^(1/2^{s}) + I"),
+            name: format!("{name} root + I"),
         })?;
-    let z = num * den;
+    let z = (x - &eye) * den;
     let z2 = &z * &z;
     let mut term = z.clone();
     let mut sum = z.clone();
@@ -156,34 +166,55 @@ pub fn real_logm(m: &DMatrix<f64>, name: &str) -> Result<DMatrix<f64>> {
             break;
         }
     }
-    Ok(sum * (2.0 * 2f64.powi(s as i32)))
+    Ok(sum * 2.0)
 }
 
-/// Principal square root by the Denman–Beavers iteration (converges quadratically when no
-/// eigenvalue is on the closed negative real axis).
+/// Principal square root by the product form of the Denman–Beavers iteration with
+/// determinant scaling (Higham, *Functions of Matrices*, Alg. 6.19), which stays accurate for
+/// ill-conditioned matrices such as the bicycles' predictors (condition ~1e7). The iteration
+/// stops at quadratic convergence or, at rounding level, when the step stops shrinking; the
+/// result is accepted only if X² reproduces `a`.
 fn sqrtm_denman_beavers(a: &DMatrix<f64>, name: &str) -> Result<DMatrix<f64>> {
     let n = a.nrows();
-    let mut y = a.clone();
-    let mut z = DMatrix::<f64>::identity(n, n);
-    for _ in 0..100 {
-        let yi = y.clone().lu().try_inverse();
-        let zi = z.clone().lu().try_inverse();
-        let (yi, zi) = match (yi, zi) {
-            (Some(a), Some(b)) => (a, b),
-            _ => {
-                return Err(SpindleError::Singular {
-                    name: format!("{name} (square-root iterate)"),
-                })
+    let eye = DMatrix::<f64>::identity(n, n);
+    let singular = || SpindleError::Singular {
+        name: format!("{name} (square-root iterate)"),
+    };
+    let mut m = a.clone();
+    let mut x = a.clone();
+    let mut last_change = f64::INFINITY;
+    for k in 0..100 {
+        let lu = m.clone().lu();
+        let m_inv = lu.try_inverse().ok_or_else(singular)?;
+        // Scaling only while far from convergence; it would spoil the quadratic tail.
+        let g = if last_change > 1e-2 {
+            let det = m.determinant().abs();
+            if det > 0.0 && det.is_finite() {
+                det.powf(-1.0 / (2.0 * n as f64))
+            } else {
+                1.0
             }
+        } else {
+            1.0
         };
-        let y_next = (&y + zi) * 0.5;
-        let z_next = (&z + yi) * 0.5;
-        let change = (&y_next - &y).norm();
-        y = y_next;
-        z = z_next;
-        if change <= 1e-15 * y.norm() {
-            return Ok(y);
+        let x_next = &x * (&eye + &m_inv * (1.0 / (g * g))) * (0.5 * g);
+        let m_next = (&eye + (&m * (g * g) + &m_inv * (1.0 / (g * g))) * 0.5) * 0.5;
+        let change = (&x_next - &x).norm() / x_next.norm().max(f64::MIN_POSITIVE);
+        x = x_next;
+        m = m_next;
+        let converged = change <= 1e-15;
+        let stagnated = k > 2 && change < 1e-9 && change > 0.5 * last_change;
+        if converged || stagnated {
+            let residual = (&x * &x - a).norm() / a.norm().max(f64::MIN_POSITIVE);
+            if residual <= 1e-8 {
+                return Ok(x);
+            }
+            return Err(SpindleError::NoRealLogarithm {
+                name: name.to_string(),
+                reason: format!("square root residual ‖X² − A‖/‖A‖ = {residual:.2e}"),
+            });
         }
+        last_change = change;
     }
     Err(SpindleError::NoRealLogarithm {
         name: name.to_string(),
