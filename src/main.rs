@@ -188,7 +188,7 @@ fn run_experiment(
         let pool = thread_pool(threads)?;
         eprintln!("running {} ...", cfg.name);
         let rows = pool.install(|| compare::run_comparison(&cfg, Some(&out)))?;
-        print_comparison(&cfg.name, &rows, &out);
+        print_comparison(&cfg.name, &cfg.plant.kind, &rows, &out);
         return Ok(());
     }
     let cfg = load(experiment)?;
@@ -240,8 +240,11 @@ fn thread_pool(threads: Option<usize>) -> Result<rayon::ThreadPool> {
         .map_err(|e| SpindleError::Usage(format!("cannot start thread pool: {e}")))
 }
 
-fn print_comparison(name: &str, rows: &[compare::Comparison], out: &std::path::Path) {
-    println!("{name} — spiking (SCN) vs rate (LQG) controller, CIP, same noise");
+fn print_comparison(name: &str, plant: &str, rows: &[compare::Comparison], out: &std::path::Path) {
+    println!(
+        "{name} — spiking (SCN) vs rate (LQG) controller, {}, same noise",
+        plant.to_uppercase()
+    );
     println!();
     println!(
         "{:>9}  {:>6}  {:>10}  {:>10}  {:>10}  {:>12}  {:>9}  {:>25}  {:>5}",
@@ -363,6 +366,45 @@ fn print_report(r: &balance::BalanceReport, out: &std::path::Path) {
         hz(r.psd_peak_hz),
         hz(r.psd_mean_frequency_hz)
     );
+    if let Some(sp) = &r.spiking {
+        println!();
+        println!(
+            "spiking controller ({}, N = {}) on the same noise:",
+            sp.network, sp.recurrent_neurons
+        );
+        println!(
+            "{:>10}  {:>5}  {:>16}  {:>16}  {:>6}  {:>11}",
+            "sigma",
+            "runs",
+            format!("RMSD {angle} (deg)"),
+            "rate, same σ",
+            "fell",
+            format!("max |{}|", r.limit_joint)
+        );
+        for row in &sp.rows {
+            let rate = r
+                .rows
+                .iter()
+                .find(|q| q.sigma == row.sigma)
+                .map_or(f64::NAN, |q| q.rmsd_deg_mean);
+            println!(
+                "{:>10.3e}  {:>5}  {:>16.4}  {:>16.4}  {:>5.0}%  {:>7.2} deg",
+                row.sigma,
+                row.runs,
+                row.rmsd_deg_mean,
+                rate,
+                100.0 * row.fell_fraction,
+                row.max_limit_joint_deg_mean
+            );
+        }
+        match sp.first_fall_sigma {
+            Some(s) => println!("spiking: first fall at sigma = {s:.3e}"),
+            None => println!("spiking: no fall on its grid"),
+        }
+        if let Some(d) = sp.largest_controlled_rmsd_deg {
+            println!("spiking: largest RMSD with no fall: {d:.3} deg");
+        }
+    }
     println!("outputs: {}  (wall {:.1} s)", out.display(), r.wall_s);
 }
 
@@ -395,12 +437,21 @@ fn list() -> Result<()> {
     for (name, text) in spindle::network::spec::SHIPPED_NETWORKS {
         let spec = spindle::network::spec::NetworkSpec::parse(text, name)?;
         let file = format!("networks/{name}.toml");
+        let mode = match spec.mode {
+            spindle::network::spec::SimMode::Event { .. } => "event-driven".to_string(),
+            spindle::network::spec::SimMode::Clocked { dt_s } => format!("clocked dt {dt_s} s"),
+        };
         println!(
-            "  {file:<36} {} recurrent, {} afferent and {} motor neurons per sign, {:?} mode",
+            "  {file:<36} {} recurrent (resolution {}), {} afferent and {} motor neurons per sign, \
+             afferents code {}, {mode}",
             spec.recurrent.neurons,
+            spec.recurrent.resolution,
             spec.afferent.neurons_per_sign,
             spec.motor.neurons_per_sign,
-            spec.mode
+            match spec.afferent_code {
+                spindle::network::spec::AfferentCode::Signal => "y",
+                spindle::network::spec::AfferentCode::Innovation => "y - C x_hat",
+            }
         );
     }
     Ok(())

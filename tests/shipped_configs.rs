@@ -48,8 +48,18 @@ fn every_shipped_experiment_runs_shortened() {
         // The bottom three decades of the config's own grid, where every plant balances.
         cfg.sweep.sigma_max = cfg.sweep.sigma_min * 1e3;
         cfg.output.no_figures = true;
+        // The spiking half at the smallest σ only (it costs ~2 s per simulated second).
+        if let Some(sp) = cfg.spiking.as_mut() {
+            sp.seeds = 1;
+            sp.sigma_max = Some(cfg.sweep.sigma_min);
+        }
+        cfg.validate().unwrap();
         let report = balance::run(&cfg, None, &|| {}).unwrap();
         assert!(report.rows.len() >= 4, "{name}");
+        if let Some(sp) = &report.spiking {
+            assert_eq!(sp.rows.len(), 1, "{name}");
+            assert_eq!(sp.rows[0].fell_fraction, 0.0, "{name}: spiking fell");
+        }
         let first = report.rows.first().unwrap();
         let last = report.rows.last().unwrap();
         assert!(

@@ -5,7 +5,7 @@ mod spiking_support;
 use nalgebra::{DMatrix, DVector};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use spindle::network::compile::{continuous_predictor, real_logm};
+use spindle::network::compile::{continuous_innovation_predictor, continuous_predictor, real_logm};
 use spindle::SpindleError;
 
 #[test]
@@ -87,4 +87,27 @@ fn bicycle_predictors_have_a_real_logarithm_despite_their_conditioning() {
         // scipy.linalg.logm + expm reach 8e-11 on the BDP matrix; this build 3.5e-9.
         assert!(e < 1e-8, "{file}: exp(A_c dt) vs A_dt - L C: {e:e}");
     }
+}
+
+#[test]
+fn innovation_form_equals_the_rate_predictor_at_the_samples() {
+    // x̂̇ = A_c x̂ + B_c u + L_c e with e = y − C x̂_k held, A_c = logm(A_dt)/dt: the ZOH ODE
+    // must reproduce x̂_{k+1} = (A_dt − L C) x̂_k + B_dt u_k + L y_k.
+    let c = spiking_support::cip(1e-2, 1.0);
+    let d = &c.design;
+    let pred = continuous_innovation_predictor(d, 0.01).unwrap();
+    let m = &d.a_dt - &d.l * &d.c;
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let mut xd = DVector::from_column_slice(&[0.01, -0.02]);
+    let mut xc = xd.clone();
+    let mut worst: f64 = 0.0;
+    for _ in 0..1000 {
+        let u = DVector::from_element(1, rng.gen_range(-50.0..50.0));
+        let y = DVector::from_element(1, rng.gen_range(-1.0..1.0));
+        let e = &y - &d.c * &xc;
+        xd = &m * &xd + &d.b_dt * &u + &d.l * &y;
+        xc = pred.step(&xc, &u, &e);
+        worst = worst.max((&xd - &xc).amax() / xd.amax().max(1e-3));
+    }
+    assert!(worst < 1e-10, "largest relative deviation {worst:e}");
 }

@@ -1,6 +1,8 @@
 //! Network spec files: every shipped spec parses; bad specs name the offending field.
 
-use spindle::network::spec::{NetworkSpec, Readout, Scaling, SimMode, SHIPPED_NETWORKS};
+use spindle::network::spec::{
+    AfferentCode, NetworkSpec, Readout, Scaling, SimMode, SHIPPED_NETWORKS,
+};
 
 #[test]
 fn every_shipped_spec_parses_and_sizes_grow() {
@@ -11,7 +13,20 @@ fn every_shipped_spec_parses_and_sizes_grow() {
         assert_eq!(s.readout, Readout::MotorPools);
         assert_eq!(s.scaling, Scaling::Fixed);
         assert!(matches!(s.mode, SimMode::Event { .. }));
-        sizes.push(s.recurrent.neurons);
+        // The CIP sizes grow; the bicycle spec is a separate line (innovation afferents).
+        let bicycle = *name == "bicycle";
+        assert_eq!(
+            s.afferent_code,
+            if bicycle {
+                AfferentCode::Innovation
+            } else {
+                AfferentCode::Signal
+            },
+            "{name}"
+        );
+        if !bicycle {
+            sizes.push(s.recurrent.neurons);
+        }
         let from_file =
             NetworkSpec::load(std::path::Path::new(&format!("networks/{name}.toml"))).unwrap();
         assert_eq!(from_file, s);
@@ -72,6 +87,10 @@ fn bad_specs_give_errors_naming_the_field() {
             "simulation.dt_s",
         ),
         (good.replace("mode = \"event\"", "mode = \"warp\""), "warp"),
+        (
+            good.replace("seed = 11", "seed = 11\nafferent_code = \"guess\""),
+            "afferent_code",
+        ),
         (good.replace("version = 1", "version = 9"), "version"),
         (good.replace("nu = 0.02", "nu = -0.02"), "recurrent.nu"),
     ];

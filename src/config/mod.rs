@@ -63,6 +63,33 @@ pub struct ExperimentConfig {
     pub sweep: SweepSection,
     #[serde(default)]
     pub output: OutputSection,
+    /// Optional: the spiking controller on the same noise as part of the rate sweep.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub spiking: Option<SpikingSection>,
+}
+
+/// The spiking half of a balance sweep: at every `sigma_stride`-th σ of the grid (up to
+/// `sigma_max`), the first `seeds` seeds are rerun with the compiled spiking controller on
+/// exactly the rate runs' noise.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SpikingSection {
+    /// Network spec: a shipped name (`bicycle`, `default`, …) or a `.toml` path relative to
+    /// the experiment file.
+    pub network: String,
+    /// Override of the spec's recurrent size.
+    #[serde(default)]
+    pub neurons: Option<usize>,
+    #[serde(default = "one")]
+    pub seeds: u32,
+    #[serde(default = "one")]
+    pub sigma_stride: u32,
+    #[serde(default)]
+    pub sigma_max: Option<f64>,
+}
+
+fn one() -> u32 {
+    1
 }
 
 /// Which plant, and where its parameters are.
@@ -177,6 +204,12 @@ impl ExperimentConfig {
                 cfg.plant.file = Some(base.join(file));
             }
         }
+        if let Some(sp) = cfg.spiking.as_mut() {
+            if sp.network.ends_with(".toml") && Path::new(&sp.network).is_relative() {
+                let base = path.parent().unwrap_or(Path::new("."));
+                sp.network = base.join(&sp.network).display().to_string();
+            }
+        }
         Ok(cfg)
     }
 
@@ -225,6 +258,28 @@ impl ExperimentConfig {
                 s.duration_s,
                 "shorter than one control period",
             ));
+        }
+        if let Some(sp) = &self.spiking {
+            if sp.seeds == 0 || sp.seeds > self.sweep.seeds {
+                return Err(SpindleError::invalid(
+                    "spiking.seeds",
+                    sp.seeds,
+                    format!("must lie in 1..={} (sweep.seeds)", self.sweep.seeds),
+                ));
+            }
+            if sp.sigma_stride == 0 {
+                return Err(SpindleError::invalid(
+                    "spiking.sigma_stride",
+                    0,
+                    "must be >= 1",
+                ));
+            }
+            if sp.neurons == Some(0) {
+                return Err(SpindleError::invalid("spiking.neurons", 0, "must be >= 1"));
+            }
+            if let Some(m) = sp.sigma_max {
+                finite_positive("spiking.sigma_max", m)?;
+            }
         }
         let w = &self.sweep;
         finite_positive("sweep.sigma_min", w.sigma_min)?;

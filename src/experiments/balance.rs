@@ -42,6 +42,9 @@ pub struct BalanceReport {
     pub started_utc: String,
     /// Points computed by this invocation (the others were resumed from `points/`).
     pub points_computed: usize,
+    /// The spiking controller on the same noise (`[spiking]` in the config).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub spiking: Option<super::spiking_half::SpikingHalf>,
     #[serde(skip)]
     pub psd: Option<crate::analysis::psd::Psd>,
     #[serde(skip)]
@@ -80,6 +83,7 @@ pub fn run_sharded(
         return Ok(None);
     }
     let mut report = report(cfg, &setup, &sweep)?;
+    report.spiking = super::spiking_half::run(cfg, &setup, progress)?;
     report.wall_s = started.elapsed().as_secs_f64();
     report.started_utc = started_utc;
     report.points_computed = sweep.computed;
@@ -190,6 +194,7 @@ fn report(cfg: &ExperimentConfig, setup: &Setup, sweep: &SweepOutput) -> Result<
         wall_s: 0.0,
         started_utc: String::new(),
         points_computed: 0,
+        spiking: None,
         psd,
         example_trace: example_runs
             .first()
@@ -258,16 +263,35 @@ fn fmt_opt(v: Option<f64>) -> String {
 }
 
 fn write_tables(dir: &Path, sweep: &SweepOutput, report: &BalanceReport) -> Result<()> {
-    let json = serde_json::to_string_pretty(&sweep.rows)
-        .map_err(|e| SpindleError::Usage(e.to_string()))?;
-    write_bytes(&dir.join("summary.json"), json.as_bytes())?;
+    write_bytes(&dir.join("summary.json"), pretty(&sweep.rows)?.as_bytes())?;
+    write_bytes(&dir.join("summary.csv"), rows_csv(&sweep.rows).as_bytes())?;
+    write_bytes(&dir.join("runs.csv"), runs_csv(&sweep.runs).as_bytes())?;
+    if let Some(sp) = &report.spiking {
+        write_bytes(
+            &dir.join("summary_spiking.json"),
+            pretty(&sp.rows)?.as_bytes(),
+        )?;
+        write_bytes(
+            &dir.join("summary_spiking.csv"),
+            rows_csv(&sp.rows).as_bytes(),
+        )?;
+        write_bytes(&dir.join("runs_spiking.csv"), runs_csv(&sp.runs).as_bytes())?;
+    }
+    write_bytes(&dir.join("report.json"), pretty(report)?.as_bytes())
+}
+
+fn pretty<T: Serialize>(v: &T) -> Result<String> {
+    serde_json::to_string_pretty(v).map_err(|e| SpindleError::Usage(e.to_string()))
+}
+
+fn rows_csv(rows: &[SigmaRow]) -> String {
     let mut csv = String::from(
         "sigma,runs,rmsd_deg_mean,rmsd_deg_sd,rmsd_target_deg_mean,rmsd_target_deg_sd,\
          proportion_outside_mean,proportion_outside_sd,left_limit_fraction,fell_fraction,\
          max_torque_nm,max_limit_joint_deg_mean,saturated_fraction_mean,\
          estimation_error_theta_deg_mean\n",
     );
-    for r in &sweep.rows {
+    for r in rows {
         let _ = writeln!(
             csv,
             "{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
@@ -287,15 +311,18 @@ fn write_tables(dir: &Path, sweep: &SweepOutput, report: &BalanceReport) -> Resu
             r.estimation_error_theta_deg_mean
         );
     }
-    write_bytes(&dir.join("summary.csv"), csv.as_bytes())?;
-    let mut runs = String::from(
+    csv
+}
+
+fn runs_csv(runs: &[RunResult]) -> String {
+    let mut csv = String::from(
         "sigma,seed_index,seed,fell,fall_time_s,rmsd_deg,rmsd_target_deg,mean_angle_deg,\
          proportion_outside,first_outside_s,max_limit_joint_deg,max_torque_nm,saturated_fraction,\
          samples,ode_steps\n",
     );
-    for r in &sweep.runs {
+    for r in runs {
         let _ = writeln!(
-            runs,
+            csv,
             "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             r.sigma,
             r.seed_index,
@@ -314,10 +341,7 @@ fn write_tables(dir: &Path, sweep: &SweepOutput, report: &BalanceReport) -> Resu
             r.ode_steps
         );
     }
-    write_bytes(&dir.join("runs.csv"), runs.as_bytes())?;
-    let headline =
-        serde_json::to_string_pretty(report).map_err(|e| SpindleError::Usage(e.to_string()))?;
-    write_bytes(&dir.join("report.json"), headline.as_bytes())
+    csv
 }
 
 /// Balance-angle traces as one array [σ, seed, sample] (rad), NaN after a fall; plus the grid

@@ -190,7 +190,7 @@ pub fn is_comparison_text(text: &str) -> bool {
         .unwrap_or(false)
 }
 
-fn resolve_network(network: &str, base_dir: Option<&Path>) -> Result<NetworkSpec> {
+pub(crate) fn resolve_network(network: &str, base_dir: Option<&Path>) -> Result<NetworkSpec> {
     let stem = Path::new(network)
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
@@ -285,6 +285,7 @@ impl ComparisonConfig {
                 seed: self.seed,
             },
             output: OutputSection::default(),
+            spiking: None,
         }
     }
 

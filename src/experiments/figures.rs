@@ -55,13 +55,30 @@ pub fn balance(dir: &Path, setup: &Setup, r: &BalanceReport) -> Result<()> {
     rmsd.legend = Legend::UpperLeft;
     rmsd.series.push(
         Series::new(
-            "rate controller",
+            "rate controller (LQG)",
             sig.clone(),
             upright.iter().map(|row| row.rmsd_deg_mean).collect(),
         )
         .style(Style::LinePoints)
         .y_err(upright.iter().map(|row| row.rmsd_deg_sd).collect()),
     );
+    if let Some(sp) = &r.spiking {
+        let up: Vec<_> = sp
+            .rows
+            .iter()
+            .filter(|row| row.rmsd_deg_mean.is_finite())
+            .collect();
+        rmsd.series.push(
+            Series::new(
+                format!("spiking, N = {}", sp.recurrent_neurons),
+                up.iter().map(|row| row.sigma).collect(),
+                up.iter().map(|row| row.rmsd_deg_mean).collect(),
+            )
+            .style(Style::LinePoints)
+            .color(3)
+            .y_err(up.iter().map(|row| row.rmsd_deg_sd).collect()),
+        );
+    }
     if labels.tolerance_line {
         rmsd.hlines
             .push((TOLERATED_RMSD_DEG, "1.5° tolerated (ref. 23)".into()));
@@ -206,6 +223,24 @@ fn steer_panel(r: &BalanceReport) -> Panel {
         .style(Style::LinePoints)
         .color(1),
     );
+    if let Some(sp) = &r.spiking {
+        let rows: Vec<_> = sp
+            .rows
+            .iter()
+            .filter(|row| row.max_limit_joint_deg_mean.is_finite())
+            .collect();
+        p.series.push(
+            Series::new(
+                "max steering angle, spiking",
+                rows.iter().map(|row| row.sigma).collect(),
+                rows.iter()
+                    .map(|row| row.max_limit_joint_deg_mean)
+                    .collect(),
+            )
+            .style(Style::LinePoints)
+            .color(3),
+        );
+    }
     p.hlines.push((
         r.limit_interval_rad.1.to_degrees(),
         format!("critical {:.2}°", r.limit_interval_rad.1.to_degrees()),

@@ -4,6 +4,7 @@
 
 pub mod balance;
 pub mod figures;
+pub mod spiking_half;
 pub mod store;
 pub mod sweep;
 

@@ -57,6 +57,8 @@ pub fn fingerprint(cfg: &ExperimentConfig) -> Result<String> {
     c.name = String::new();
     c.description = String::new();
     c.output = Default::default();
+    // The rate points do not depend on the spiking half.
+    c.spiking = None;
     toml::to_string(&c).map_err(|e| SpindleError::Usage(format!("cannot serialise config: {e}")))
 }
 

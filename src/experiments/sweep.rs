@@ -9,7 +9,7 @@ use crate::error::{Result, SpindleError};
 use crate::plants::linearise::{linearise, Linearisation};
 use crate::plants::{AnyPlant, Plant};
 use crate::record::TraceRecorder;
-use crate::sim::closed_loop::{run_closed_loop, LoopSpec, NoiseSource, RateController};
+use crate::sim::closed_loop::{run_closed_loop, Controller, LoopSpec, NoiseSource, RateController};
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -143,7 +143,7 @@ pub struct RunResult {
     pub theta: Vec<f64>,
 }
 
-/// Runs one (σ, seed) point.
+/// Runs one (σ, seed) point with the rate controller.
 pub fn run_point(
     cfg: &ExperimentConfig,
     setup: &Setup,
@@ -152,9 +152,32 @@ pub fn run_point(
     seed_index: usize,
     sigma: f64,
 ) -> Result<RunResult> {
+    let x_bar = design.equilibrium(&setup.target)?;
+    let controller = RateController::new(design, &setup.target, &x_bar);
+    run_point_with(
+        cfg,
+        setup,
+        design,
+        sigma_index,
+        seed_index,
+        sigma,
+        controller,
+    )
+}
+
+/// Runs one (σ, seed) point with any controller: the noise depends on the grid position
+/// only, so every controller at a point sees the same realisation.
+pub fn run_point_with<C: Controller>(
+    cfg: &ExperimentConfig,
+    setup: &Setup,
+    design: &LqgDesign,
+    sigma_index: usize,
+    seed_index: usize,
+    sigma: f64,
+    mut controller: C,
+) -> Result<RunResult> {
     let seed = mix_seed(cfg.sweep.seed, sigma_index as u64, seed_index as u64);
     let x_bar = design.equilibrium(&setup.target)?;
-    let mut controller = RateController::new(design, &setup.target, &x_bar);
     let mut noise = NoiseSource::new(&design.noise, seed);
     let n = setup.plant.dof();
     let mut rec = TraceRecorder::new(2 * n, setup.plant.inputs(), setup.sensing.nrows());

@@ -7,6 +7,15 @@
 //! x̂̇ = A_c x̂ + B_c u + L_c y with u, y held over each period reproduces the predictor exactly
 //! at the samples. The spiking error is then the only difference between the two controllers.
 //!
+//! **Afferent code** (spec `afferent_code`). `signal` (default, the paper's sensory model):
+//! afferents code y and the network runs the predictor above. `innovation`: the fusimotor
+//! drive also subtracts the internal sensory model's prediction, so afferents code
+//! e_k = y_k − C x̂(t_k) (x̂ read from the recurrent layer at the sample, held), and the network
+//! runs the continuous equivalent of x̂_{k+1} = A_dt x̂_k + B_dt u_k + L e_k (A_c = logm(A_dt)/dt).
+//! Both equal the rate predictor at the samples; they differ in what the spikes must resolve.
+//! The bicycles need the second: their pelvic signal is almost fully predictable
+//! (sd(e)/sd(y) = 4e-4 on the BDP), so afferents coding y would have to resolve it to 1e-4.
+//!
 //! **Coordinates.** The network codes ξ = S⁻¹(x̂ − x̄), the deviation from the estimator's
 //! equilibrium x̄ scaled by S = diag(stationary sd of x̂) from the discrete Lyapunov equation of
 //! the linear closed loop, so decoder norms are resolutions relative to the signal's spread.
@@ -64,7 +73,7 @@ use rand_distr::StandardNormal;
 use serde::Serialize;
 
 use super::latent::{LatentNetwork, Population, Propagator};
-use super::spec::{NetworkSpec, Readout};
+use super::spec::{AfferentCode, NetworkSpec, Readout};
 use crate::control::lqg::LqgDesign;
 use crate::control::riccati::eigenvalues;
 use crate::error::{Result, SpindleError};
@@ -225,6 +234,26 @@ fn sqrtm_denman_beavers(a: &DMatrix<f64>, name: &str) -> Result<DMatrix<f64>> {
 /// The continuous equivalent of the design's predictor (module docs); `dt_s` is the control
 /// period the design was discretised with.
 pub fn continuous_predictor(design: &LqgDesign, dt_s: f64) -> Result<ContinuousPredictor> {
+    let m = &design.a_dt - &design.l * &design.c;
+    continuous_equivalent(&m, "A_dt - L C", design, dt_s)
+}
+
+/// The continuous equivalent of the predictor written on the innovation,
+/// x̂_{k+1} = A_dt x̂_k + B_dt u_k + L e_k with e_k = y_k − C x̂_k held: A_c = logm(A_dt)/dt, and
+/// `l_c` multiplies e instead of y.
+pub fn continuous_innovation_predictor(
+    design: &LqgDesign,
+    dt_s: f64,
+) -> Result<ContinuousPredictor> {
+    continuous_equivalent(&design.a_dt, "A_dt", design, dt_s)
+}
+
+fn continuous_equivalent(
+    m: &DMatrix<f64>,
+    name: &str,
+    design: &LqgDesign,
+    dt_s: f64,
+) -> Result<ContinuousPredictor> {
     if !(dt_s.is_finite() && dt_s > 0.0) {
         return Err(SpindleError::invalid(
             "dt_s",
@@ -233,8 +262,7 @@ pub fn continuous_predictor(design: &LqgDesign, dt_s: f64) -> Result<ContinuousP
         ));
     }
     let dt = dt_s;
-    let m = &design.a_dt - &design.l * &design.c;
-    let a_c = real_logm(&m, "A_dt - L C")? / dt;
+    let a_c = real_logm(m, name)? / dt;
     let (_, psi) = Propagator::phi_psi(&a_c, dt);
     let lu = psi.lu();
     let b_c = lu
@@ -330,7 +358,7 @@ pub struct Normalisation {
     pub y0: Vec<f64>,
     /// Stationary sd of x̂ per state (the diagonal of S).
     pub x_scale: Vec<f64>,
-    /// Stationary sd of y per channel.
+    /// Stationary sd of the coded afferent signal per channel (y, or e = y − C x̂).
     pub y_scale: Vec<f64>,
     /// Stationary sd of u per joint (N m).
     pub u_scale: Vec<f64>,
@@ -422,14 +450,16 @@ pub struct CompiledController {
     pub b_norm: DMatrix<f64>,
     pub l_norm: DMatrix<f64>,
     pub w_norm: DMatrix<f64>,
-    /// Physical readout pieces: S (diag), K, target c.
+    /// Physical readout pieces: S (diag), K, target c; C for the innovation code.
     k: DMatrix<f64>,
+    c: DMatrix<f64>,
     target: DVector<f64>,
 }
 
 impl CompiledController {
-    /// The held input b for one period, from the efference copy sat(u) and the sensed y.
-    pub fn input(&self, u_sat: &[f64], y: &[f64]) -> Result<DVector<f64>> {
+    /// The held input b for one period, from the efference copy sat(u), the sensed y and the
+    /// network state z at the sample (read only by the innovation code, for C x̂).
+    pub fn input(&self, u_sat: &[f64], y: &[f64], z: &DVector<f64>) -> Result<DVector<f64>> {
         let lay = &self.layout;
         if u_sat.len() != lay.m || y.len() != lay.p {
             return Err(SpindleError::Shape {
@@ -441,8 +471,17 @@ impl CompiledController {
         }
         let mut b = DVector::zeros(lay.dim);
         let la = self.spec.afferent.lambda_per_s;
+        let predicted = match self.spec.afferent_code {
+            AfferentCode::Signal => DVector::zeros(lay.p),
+            AfferentCode::Innovation => {
+                let xi = self.xi_hat(z);
+                let dx =
+                    DVector::from_iterator(lay.n, (0..lay.n).map(|i| self.norm.x_scale[i] * xi[i]));
+                &self.c * dx
+            }
+        };
         for c in 0..lay.p {
-            let dy = (y[c] - self.norm.y0[c]) / self.norm.y_scale[c];
+            let dy = (y[c] - self.norm.y0[c] - predicted[c]) / self.norm.y_scale[c];
             b[lay.aff_p + 2 * c] = la * dy.max(0.0);
             b[lay.aff_p + 2 * c + 1] = la * (-dy).max(0.0);
         }
@@ -506,7 +545,12 @@ pub fn compile_controller(
             expected: format!("{n}x1"),
         });
     }
-    let pred = continuous_predictor(design, dt_s)?;
+    let innovation = spec.afferent_code == AfferentCode::Innovation;
+    let pred = if innovation {
+        continuous_innovation_predictor(design, dt_s)?
+    } else {
+        continuous_predictor(design, dt_s)?
+    };
     let x_bar = design.equilibrium(target)?;
     let u_bar = -(&design.k * (&x_bar - target));
     let y0 = &design.c * &x_bar;
@@ -522,7 +566,14 @@ pub fn compile_controller(
     for i in 0..p {
         g[(i, 2 * m + i)] = 1.0;
     }
-    let cov_y = &design.c * &cov_x * design.c.transpose() + &g * w * g.transpose();
+    // Afferents code y or e = y − C x̂ = C(x − x̂) + B_lo(m − f) + s.
+    let coded = if innovation {
+        let cov_xxh = cov.view((0, n), (n, n)).into_owned();
+        &cov_x - &cov_xxh - cov_xxh.transpose() + &cov_xh
+    } else {
+        cov_x.clone()
+    };
+    let cov_y = &design.c * &coded * design.c.transpose() + &g * w * g.transpose();
     let y_scale: Vec<f64> = (0..p).map(|i| cov_y[(i, i)].sqrt()).collect();
     let cov_u = &design.k * &cov_xh * design.k.transpose();
     let u_scale: Vec<f64> = (0..m).map(|j| cov_u[(j, j)].sqrt()).collect();
@@ -708,6 +759,7 @@ pub fn compile_controller(
         l_norm,
         w_norm,
         k: design.k.clone(),
+        c: design.c.clone(),
         target: target.clone(),
     })
 }

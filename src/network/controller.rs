@@ -349,7 +349,7 @@ impl Controller for SpikingController {
                 self.silence_recurrent(s.fraction, s.seed)?;
             }
         }
-        let b = self.net.input(u_sat, y)?;
+        let b = self.net.input(u_sat, y, self.engine.sim().z())?;
         self.engine.sim_mut().set_input(b)?;
         let t_next = (self.k + 1) as f64 * self.dt_s;
         self.engine

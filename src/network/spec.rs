@@ -9,6 +9,7 @@
 //! readout = "motor_pools"   # or "linear": u = −K(x̂ − c) read from the recurrent layer
 //! scaling = "fixed"         # ‖Γ_i‖ = resolution in every layer, or "inverse_n":
 //!                           # ‖Γ_i‖ = resolution / (layer size, per sign for pools)
+//! afferent_code = "signal"  # or "innovation": afferents code y − C x̂ (see AfferentCode)
 //!
 //! [simulation]
 //! mode = "event"            # or "clocked" (then dt_s is required)
@@ -49,6 +50,7 @@ pub const SHIPPED_NETWORKS: &[(&str, &str)] = &[
     ("small", include_str!("../../networks/small.toml")),
     ("default", include_str!("../../networks/default.toml")),
     ("large", include_str!("../../networks/large.toml")),
+    ("bicycle", include_str!("../../networks/bicycle.toml")),
 ];
 
 /// How decoder norms follow the layer size.
@@ -70,6 +72,21 @@ pub enum Readout {
     MotorPools,
     /// −K(x̂ − c) computed from the recurrent readout directly (ablation: no motor layer).
     Linear,
+}
+
+/// What the spindle afferents code (a named option: the paper is silent on the network).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AfferentCode {
+    /// The exafferent signal y about its operating point (the paper's sensory model: the
+    /// fusimotor drive cancels the reafferent part only). The estimator forms y − C x̂ inside.
+    #[default]
+    Signal,
+    /// The innovation e = y − C x̂: the fusimotor drive also cancels the internal sensory
+    /// model's prediction C x̂ (sampled from the recurrent readout and held over the period).
+    /// Needed when y is almost fully predictable: on the BDP sd(e)/sd(y) = 4e-4, so coding y
+    /// would need afferents resolving it to 1e-4 of its spread.
+    Innovation,
 }
 
 /// Event-driven or clocked simulation.
@@ -115,6 +132,7 @@ pub struct NetworkSpec {
     pub seed: u64,
     pub readout: Readout,
     pub scaling: Scaling,
+    pub afferent_code: AfferentCode,
     pub mode: SimMode,
     pub recurrent: RecurrentSpec,
     pub afferent: PoolSpec,
@@ -132,6 +150,8 @@ struct SpecFile {
     seed: u64,
     readout: Readout,
     scaling: Scaling,
+    #[serde(default)]
+    afferent_code: AfferentCode,
     simulation: SimulationSection,
     recurrent: RecurrentSection,
     afferent: PoolSection,
@@ -323,6 +343,7 @@ impl NetworkSpec {
             seed: f.seed,
             readout: f.readout,
             scaling: f.scaling,
+            afferent_code: f.afferent_code,
             mode,
             recurrent: RecurrentSpec {
                 neurons,

@@ -1,0 +1,127 @@
+//! The spiking half of Fig. 4: the compiled network balances both bicycles on the rate runs'
+//! noise, and its RMSD falls with σ like the rate controller's.
+
+use spindle::config::ExperimentConfig;
+use spindle::experiments::balance;
+
+fn config(kind: &str) -> ExperimentConfig {
+    let text = format!(
+        r#"
+version = 1
+name = "spiking_{kind}_short"
+[plant]
+kind = "{kind}"
+[control]
+dt_s = 0.01
+x_max = [0.3301, 0.7057, 0.7057, 0.5645, 1.2070, 1.2070]
+target = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+shared_variance = 0.5
+sensing = [[0.0, -1.0, 1.0]]
+[sim]
+model = "nonlinear"
+saturate = true
+warmup_s = 1.0
+duration_s = 4.0
+fall_threshold_rad = 0.5
+[sweep]
+sigma_min = 1e-9
+sigma_max = 1e-7
+per_decade = 1
+seeds = 1
+seed = 240300951
+[output]
+no_figures = true
+[spiking]
+network = "bicycle"
+sigma_stride = 2
+"#
+    );
+    ExperimentConfig::parse(&text, "test").unwrap()
+}
+
+#[test]
+fn spiking_rmsd_falls_with_sigma_on_both_bicycles_beside_the_rate_controller() {
+    for kind in ["bdp", "sdp"] {
+        let report = balance::run(&config(kind), None, &|| {}).unwrap();
+        let sp = report.spiking.as_ref().expect("spiking half");
+        let sig: Vec<f64> = sp.rows.iter().map(|r| r.sigma).collect();
+        assert_eq!(
+            sig.len(),
+            2,
+            "{kind}: stride 2 over 3 σ runs σ = 1e-9 and 1e-7"
+        );
+        assert!((sig[0] - 1e-9).abs() < 1e-18 && (sig[1] - 1e-7).abs() < 1e-16);
+        for r in &sp.rows {
+            assert_eq!(
+                r.fell_fraction, 0.0,
+                "{kind}: spiking fell at σ = {}",
+                r.sigma
+            );
+        }
+        let spk: Vec<f64> = sp.rows.iter().map(|r| r.rmsd_deg_mean).collect();
+        let rate = |s: f64| {
+            report
+                .rows
+                .iter()
+                .find(|r| (r.sigma / s - 1.0).abs() < 1e-9)
+                .unwrap()
+                .rmsd_deg_mean
+        };
+        // A linear loop's RMSD scales with √σ: 100× σ gives 10× RMSD for the rate
+        // controller; the spiking one must fall at least 3× as well.
+        assert!(
+            spk[1] > 3.0 * spk[0],
+            "{kind}: spiking RMSD {spk:?} does not fall with σ"
+        );
+        assert!(rate(1e-7) > 3.0 * rate(1e-9));
+        // Same noise, a network compiled from the same design: within a factor (measured on
+        // these 4 s runs: BDP 1.9 and 2.7, SDP 11 and 3.3; the SDP's rate RMSD at 1e-9 is
+        // unusually small).
+        for (s, v) in sig.iter().zip(&spk) {
+            let ratio = v / rate(*s);
+            assert!(
+                (0.5..20.0).contains(&ratio),
+                "{kind}: spiking/rate RMSD at σ = {s}: {ratio}"
+            );
+        }
+    }
+}
+
+#[test]
+fn a_spiking_section_with_more_seeds_than_the_sweep_is_an_error_naming_the_field() {
+    let mut cfg = config("bdp");
+    cfg.spiking.as_mut().unwrap().seeds = 2;
+    let err = cfg.validate().unwrap_err().to_string();
+    assert!(err.contains("spiking.seeds"), "{err}");
+}
+
+#[test]
+fn the_bicycle_pelvic_signal_is_almost_fully_predictable_unlike_the_cip_ankle_signal() {
+    // Why the bicycle network codes the innovation: the compiler's afferent scale is sd(y)
+    // for the signal code and sd(y − C x̂) for the innovation code.
+    use spindle::experiments::sweep::Setup;
+    use spindle::network::compile::compile_controller;
+    use spindle::network::spec::{AfferentCode, NetworkSpec};
+    let ratio = |cfg: &ExperimentConfig, sigma: f64| {
+        let setup = Setup::new(cfg).unwrap();
+        let design = setup.design(cfg, sigma).unwrap();
+        let mut spec = NetworkSpec::shipped("bicycle").unwrap();
+        let mut scale = |code| {
+            spec.afferent_code = code;
+            compile_controller(&design, 0.01, &setup.target, &spec)
+                .unwrap()
+                .norm
+                .y_scale[0]
+        };
+        scale(AfferentCode::Innovation) / scale(AfferentCode::Signal)
+    };
+    let bdp = ratio(&config("bdp"), 1e-7);
+    assert!((1e-4..1e-3).contains(&bdp), "BDP sd(e)/sd(y) = {bdp:e}");
+    let mut cip = config("bdp");
+    cip.plant.kind = "cip".into();
+    cip.control.x_max = vec![0.2137, 0.3655];
+    cip.control.target = vec![0.0156, 0.0];
+    cip.control.sensing = None;
+    let c = ratio(&cip, 1e-2);
+    assert!(c > 0.5, "CIP sd(e)/sd(y) = {c}");
+}
