@@ -43,7 +43,7 @@
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 
-use nalgebra::DVector;
+use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
 
 use super::latent::{check_input, furthest_above_scan, LatentNetwork, LatentState, Propagator};
@@ -133,14 +133,32 @@ struct Node {
 /// ≤ ‖z̃‖cos(max(0, β − α)) − min θ − e^{−λ(t − t_base)} min c R. Near the maximum this is
 /// much tighter than a ball bound, and including the traces matters because they (κρ ≈ 1 %
 /// of a decoder norm) dwarf the margin differences between neighbouring directions.
+///
+/// **Own span.** The cones live in the span of the population's own directions (an
+/// orthonormal basis P, d × d_p; d_p = 2 for a planar recurrent layer, 1 per pool axis),
+/// and z̃ enters the node bounds only as Pᵀz̃: uᵀz̃ = (Pᵀu)ᵀ(Pᵀz̃) for u in the span, so the
+/// part of the error that lies along other populations' readouts (an afferent error seen by
+/// the recurrent tree, say) no longer loosens the bound, and a population that cannot fire
+/// is dismissed at its root. The leaves still score uᵀz̃ in full coordinates, so the set of
+/// neurons a query returns is the same as without the projection; only fewer nodes are
+/// visited. The bound's rounding allowance is relative to the full ‖z̃‖ and also covers how
+/// far the directions stick out of the computed span.
 #[derive(Debug, Clone)]
 struct ReadoutTree {
     d: usize,
+    /// Dimension d_p of the population's span.
+    dp: usize,
+    /// P, d × d_p, row-major (P[k][j] at k·d_p + j); `None` when the span is everything.
+    proj: Option<Vec<f64>>,
+    /// Relative rounding allowance of the node bounds (times the full ‖z̃‖).
+    tol: f64,
     lambda: f64,
     t_base: f64,
     nodes: Vec<Node>,
+    /// Cone axes, d_p numbers per node.
     centers: Vec<f64>,
     ids: Vec<u32>,
+    /// Unit directions in full coordinates, d per position.
     dirs: Vec<f64>,
     theta: Vec<f64>,
     coef: Vec<f64>,
@@ -156,13 +174,99 @@ struct Collect {
     limit: usize,
 }
 
+/// z̃ as one tree's node bounds see it: Pᵀz̃ and its norm, the full norm for the allowance.
+#[derive(Debug, Clone, Default)]
+struct Projected {
+    zp: Vec<f64>,
+    zpn: f64,
+    full: f64,
+}
+
 /// One tree per population, and where each neuron sits.
 #[derive(Debug, Clone)]
 struct Forest {
     trees: Vec<ReadoutTree>,
     /// (tree, position) of each neuron.
     place: Vec<(u32, u32)>,
-    stack: Vec<u32>,
+    /// Depth-first stack of (node, its bound when pushed).
+    stack: Vec<(u32, f64)>,
+    near: Projected,
+    far: Projected,
+}
+
+/// Orthonormal basis of the span of the unit directions `ids` (rows of `unit`, d each), as
+/// (d_p, P row-major, largest ‖(I − PPᵀ)u_i‖); `None` for P when the span is all of R^d or
+/// the directions do not sit in a smaller span to within 1e-9.
+fn population_span(unit: &[f64], ids: &[u32], d: usize) -> (usize, Option<Vec<f64>>, f64) {
+    let mut gram = DMatrix::<f64>::zeros(d, d);
+    for &i in ids {
+        let u = &unit[i as usize * d..(i as usize + 1) * d];
+        for r in 0..d {
+            for c in 0..d {
+                gram[(r, c)] += u[r] * u[c];
+            }
+        }
+    }
+    let eig = gram.symmetric_eigen();
+    let max = eig.eigenvalues.amax();
+    let keep: Vec<usize> = (0..d)
+        .filter(|&k| eig.eigenvalues[k] > 1e-12 * max)
+        .collect();
+    if keep.is_empty() || keep.len() == d {
+        return (d, None, 0.0);
+    }
+    let dp = keep.len();
+    let mut p = vec![0.0; d * dp];
+    for r in 0..d {
+        for (j, &k) in keep.iter().enumerate() {
+            p[r * dp + j] = eig.eigenvectors[(r, k)];
+        }
+    }
+    let mut worst: f64 = 0.0;
+    let mut c = vec![0.0; dp];
+    for &i in ids {
+        let u = &unit[i as usize * d..(i as usize + 1) * d];
+        project(&p, dp, u, &mut c);
+        let mut res2 = 0.0;
+        for r in 0..d {
+            let back: f64 = (0..dp).map(|j| p[r * dp + j] * c[j]).sum();
+            res2 += (u[r] - back) * (u[r] - back);
+        }
+        worst = worst.max(res2.sqrt());
+    }
+    if worst > 1e-9 {
+        return (d, None, 0.0);
+    }
+    (dp, Some(p), worst)
+}
+
+/// out = Pᵀv for P (len(v) × d_p, row-major).
+#[inline]
+fn project(p: &[f64], dp: usize, v: &[f64], out: &mut [f64]) {
+    out[..dp].iter_mut().for_each(|o| *o = 0.0);
+    for (r, &vr) in v.iter().enumerate() {
+        let row = &p[r * dp..(r + 1) * dp];
+        for (o, &pj) in out[..dp].iter_mut().zip(row) {
+            *o += pj * vr;
+        }
+    }
+}
+
+impl Projected {
+    fn fill(&mut self, tree: &ReadoutTree, zt: &[f64], full: f64) {
+        match &tree.proj {
+            None => {
+                self.zp.clear();
+                self.zp.extend_from_slice(zt);
+            }
+            Some(p) => {
+                self.zp.resize(tree.dp, 0.0);
+                project(p, tree.dp, zt, &mut self.zp);
+            }
+        }
+        self.zpn = self.zp.iter().map(|v| v * v).sum::<f64>().sqrt();
+        self.full = full;
+    }
 }
 
 impl Forest {
@@ -188,8 +292,30 @@ impl Forest {
             if ids.is_empty() {
                 continue;
             }
+            let (dp, proj, resid) = population_span(&unit, &ids, d);
+            // Directions as the cones see them: projected and renormalised. A direction's
+            // projection has norm ≥ 1 − resid, which the allowance absorbs.
+            let mut cone_dirs = vec![0.0; n * dp];
+            let mut shortest: f64 = 1.0;
+            for &i in &ids {
+                let i = i as usize;
+                let u = &unit[i * d..(i + 1) * d];
+                let c = &mut cone_dirs[i * dp..(i + 1) * dp];
+                match &proj {
+                    None => c.copy_from_slice(u),
+                    Some(pm) => project(pm, dp, u, c),
+                }
+                let cn = c.iter().map(|v| v * v).sum::<f64>().sqrt();
+                shortest = shortest.min(cn);
+                if cn > 0.0 {
+                    c.iter_mut().for_each(|v| *v /= cn);
+                }
+            }
             let mut t = ReadoutTree {
                 d,
+                dp,
+                proj,
+                tol: 1e-12 + 2.0 * (resid + (1.0 - shortest).max(0.0)),
                 lambda: pop.lambda_rho_per_s,
                 t_base: 0.0,
                 nodes: Vec::new(),
@@ -202,7 +328,7 @@ impl Forest {
                 leaf_of: vec![0; ids.len()],
             };
             let len = ids.len();
-            t.split(&unit, &th, &mut ids, 0, len, NONE);
+            t.split(&cone_dirs, &th, &mut ids, 0, len, NONE);
             t.dirs = ids
                 .iter()
                 .flat_map(|&i| unit[i as usize * d..(i as usize + 1) * d].to_vec())
@@ -229,6 +355,8 @@ impl Forest {
             trees,
             place,
             stack: Vec::new(),
+            near: Projected::default(),
+            far: Projected::default(),
         }
     }
 
@@ -268,14 +396,18 @@ impl Forest {
             limit,
         } = q;
         let znorm = zt.iter().map(|v| v * v).sum::<f64>().sqrt();
-        for tree in &self.trees {
+        let Forest {
+            trees, stack, near, ..
+        } = self;
+        for tree in trees.iter() {
             let decay = (-tree.lambda * (t_rho - tree.t_base)).exp();
-            self.stack.clear();
-            self.stack.push(0);
-            while let Some(k) = self.stack.pop() {
+            near.fill(tree, zt, znorm);
+            stack.clear();
+            stack.push((0, 0.0));
+            while let Some((k, _)) = stack.pop() {
                 let k = k as usize;
                 stats.tree_nodes += 1;
-                if tree.node_bound(k, zt, znorm, decay) < lower {
+                if tree.node_bound(k, near, decay) < lower {
                     continue;
                 }
                 let nd = &tree.nodes[k];
@@ -291,8 +423,73 @@ impl Forest {
                         return false;
                     }
                 } else {
-                    self.stack.push(nd.left);
-                    self.stack.push(nd.right);
+                    stack.push((nd.left, 0.0));
+                    stack.push((nd.right, 0.0));
+                }
+            }
+        }
+        true
+    }
+
+    /// The candidates of a substep in one pass: every neuron whose upper scaled margin is
+    /// ≥ `lower` at `zt` or at `zt_far` (traces at `t_rho`), appended once to `out`. Returns
+    /// false as soon as more than `limit` neurons pass at either end on its own; that is
+    /// exactly when two separate [`Forest::collect`] passes (the near end, then the far end
+    /// with the limit raised by the near count) would have stopped early.
+    fn collect_pair(
+        &mut self,
+        zt: &[f64],
+        zt_far: &[f64],
+        q: Collect,
+        out: &mut Vec<u32>,
+        stats: &mut EventStats,
+        eligible: impl Fn(usize) -> bool,
+    ) -> bool {
+        let Collect {
+            lower,
+            t_rho,
+            limit,
+        } = q;
+        let norm = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
+        let (zn, zfn) = (norm(zt), norm(zt_far));
+        let (mut n_near, mut n_far) = (0usize, 0usize);
+        let Forest {
+            trees,
+            stack,
+            near,
+            far,
+            ..
+        } = self;
+        for tree in trees.iter() {
+            let decay = (-tree.lambda * (t_rho - tree.t_base)).exp();
+            near.fill(tree, zt, zn);
+            far.fill(tree, zt_far, zfn);
+            stack.clear();
+            stack.push((0, 0.0));
+            while let Some((k, _)) = stack.pop() {
+                let k = k as usize;
+                stats.tree_nodes += 1;
+                if tree.node_bound(k, near, decay) < lower && tree.node_bound(k, far, decay) < lower
+                {
+                    continue;
+                }
+                let nd = &tree.nodes[k];
+                if nd.left == NONE {
+                    for pos in nd.lo as usize..nd.hi as usize {
+                        let a = tree.leaf_score(pos, zt, decay) >= lower;
+                        let b = tree.leaf_score(pos, zt_far, decay) >= lower;
+                        if (a || b) && eligible(tree.ids[pos] as usize) {
+                            out.push(tree.ids[pos]);
+                            n_near += a as usize;
+                            n_far += b as usize;
+                        }
+                    }
+                    if n_near > limit || n_far > limit {
+                        return false;
+                    }
+                } else {
+                    stack.push((nd.left, 0.0));
+                    stack.push((nd.right, 0.0));
                 }
             }
         }
@@ -310,15 +507,21 @@ impl Forest {
     ) -> f64 {
         let znorm = zt.iter().map(|v| v * v).sum::<f64>().sqrt();
         let mut best = f64::NEG_INFINITY;
-        for tree in &self.trees {
+        let Forest {
+            trees, stack, near, ..
+        } = self;
+        for tree in trees.iter() {
             let decay = (-tree.lambda * (t_rho - tree.t_base)).exp();
-            self.stack.clear();
-            self.stack.push(0);
-            while let Some(k) = self.stack.pop() {
+            near.fill(tree, zt, znorm);
+            stack.clear();
+            stack.push((0, tree.node_bound(0, near, decay)));
+            // A node's bound is computed once, when it is pushed, and compared with the best
+            // margin known when it is popped.
+            while let Some((k, bound)) = stack.pop() {
                 let k = k as usize;
                 stats.tree_nodes += 1;
                 // Strict, so that ties with the best are visited (ties go to the lowest index).
-                if tree.node_bound(k, zt, znorm, decay) < best {
+                if bound < best {
                     continue;
                 }
                 let nd = &tree.nodes[k];
@@ -335,15 +538,23 @@ impl Forest {
                         }
                     }
                 } else {
-                    let (l, r) = (nd.left as usize, nd.right as usize);
-                    // Visit the more promising child first (pushed last).
-                    if tree.node_bound(l, zt, znorm, decay) >= tree.node_bound(r, zt, znorm, decay)
-                    {
-                        self.stack.push(r as u32);
-                        self.stack.push(l as u32);
+                    let (l, r) = (nd.left, nd.right);
+                    let (bl, br) = (
+                        tree.node_bound(l as usize, near, decay),
+                        tree.node_bound(r as usize, near, decay),
+                    );
+                    // Visit the more promising child first (pushed last); children that
+                    // cannot beat the best are not pushed at all.
+                    let (first, second) = if bl >= br {
+                        ((l, bl), (r, br))
                     } else {
-                        self.stack.push(l as u32);
-                        self.stack.push(r as u32);
+                        ((r, br), (l, bl))
+                    };
+                    if second.1 >= best {
+                        stack.push(second);
+                    }
+                    if first.1 >= best {
+                        stack.push(first);
                     }
                 }
             }
@@ -354,6 +565,7 @@ impl Forest {
 
 impl ReadoutTree {
     /// Builds the node for ids[lo..hi] and returns its index (preorder: parents first).
+    /// `unit` holds the cone directions (d_p per neuron).
     fn split(
         &mut self,
         unit: &[f64],
@@ -363,7 +575,7 @@ impl ReadoutTree {
         hi: usize,
         parent: u32,
     ) -> u32 {
-        let d = self.d;
+        let d = self.dp;
         let part = &mut ids[lo..hi];
         let mut c = vec![0.0; d];
         for &i in part.iter() {
@@ -420,9 +632,17 @@ impl ReadoutTree {
                 .max_by(|&a, &b| spread(a).total_cmp(&spread(b)))
                 .unwrap_or(0);
             let mid = part.len() / 2;
-            part.select_nth_unstable_by(mid, |&a, &b| {
-                unit[a as usize * d + axis].total_cmp(&unit[b as usize * d + axis])
-            });
+            if spread(axis) <= 1e-12 {
+                // One direction (a pool): split by threshold instead, so that the nodes of
+                // the later recruits are dismissed by their θ_min.
+                part.select_nth_unstable_by(mid, |&a, &b| {
+                    th[a as usize].total_cmp(&th[b as usize]).then(a.cmp(&b))
+                });
+            } else {
+                part.select_nth_unstable_by(mid, |&a, &b| {
+                    unit[a as usize * d + axis].total_cmp(&unit[b as usize * d + axis])
+                });
+            }
             let l = self.split(unit, th, ids, lo, lo + mid, idx);
             let r = self.split(unit, th, ids, lo + mid, hi, idx);
             self.nodes[idx as usize].left = l;
@@ -455,23 +675,25 @@ impl ReadoutTree {
         }
     }
 
+    /// Upper bound of every scaled margin in node k, for z̃ as `z` holds it.
     #[inline]
-    fn node_bound(&self, k: usize, zt: &[f64], znorm: f64, decay: f64) -> f64 {
+    fn node_bound(&self, k: usize, z: &Projected, decay: f64) -> f64 {
         let nd = &self.nodes[k];
         // Traces are lowered by 1e-12 relative so rounding cannot make the bound too tight.
         let offset = nd.theta_min + decay * nd.trace_min * (1.0 - 1e-12);
-        if znorm == 0.0 {
-            return -offset;
+        let slack = self.tol * z.full;
+        if z.zpn == 0.0 {
+            return slack - offset;
         }
-        let c = &self.centers[k * self.d..(k + 1) * self.d];
-        let cb = (c.iter().zip(zt).map(|(a, b)| a * b).sum::<f64>() / znorm).clamp(-1.0, 1.0);
+        let c = &self.centers[k * self.dp..(k + 1) * self.dp];
+        let cb = (c.iter().zip(&z.zp).map(|(a, b)| a * b).sum::<f64>() / z.zpn).clamp(-1.0, 1.0);
         let cos_gap = if cb >= nd.cos_a {
             1.0
         } else {
             let sb = (1.0 - cb * cb).max(0.0).sqrt();
             (cb * nd.cos_a + sb * nd.sin_a).min(1.0)
         };
-        znorm * (cos_gap + 1e-12) - offset
+        z.zpn * cos_gap + slack - offset
     }
 
     #[inline]
@@ -937,20 +1159,22 @@ impl EventSim {
         let t_rho = t + tau;
         let mut complete = true;
         if let Some(tree) = self.tree.as_mut() {
-            for zt in [&self.zt, &self.zt_far] {
-                let (net, state) = (&self.net, &self.state);
-                // Each end on its own may hold at most the limit, so that an early cut-off
-                // always means the union is over the limit too (as the scan decides it).
-                let already = self.cand.len();
-                let q = Collect {
-                    lower,
-                    t_rho,
-                    limit: self.opts.max_list_candidates + already,
-                };
-                complete &= tree.collect(zt.as_slice(), q, &mut self.cand, &mut self.stats, |i| {
-                    state.eligible(net, i, t)
-                });
-            }
+            let (net, state) = (&self.net, &self.state);
+            // Each end on its own may hold at most the limit, so that an early cut-off
+            // always means the union is over the limit too (as the scan decides it).
+            let q = Collect {
+                lower,
+                t_rho,
+                limit: self.opts.max_list_candidates,
+            };
+            complete = tree.collect_pair(
+                self.zt.as_slice(),
+                self.zt_far.as_slice(),
+                q,
+                &mut self.cand,
+                &mut self.stats,
+                |i| state.eligible(net, i, t),
+            );
             self.cand.sort_unstable();
             self.cand.dedup();
         } else {
