@@ -254,17 +254,20 @@ fn project(p: &[f64], dp: usize, v: &[f64], out: &mut [f64]) {
 
 impl Projected {
     fn fill(&mut self, tree: &ReadoutTree, zt: &[f64], full: f64) {
-        match &tree.proj {
-            None => {
-                self.zp.clear();
-                self.zp.extend_from_slice(zt);
-            }
-            Some(p) => {
-                self.zp.resize(tree.dp, 0.0);
-                project(p, tree.dp, zt, &mut self.zp);
-            }
+        let dp = tree.dp;
+        if self.zp.len() < dp {
+            self.zp.resize(dp, 0.0);
         }
-        self.zpn = self.zp.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let zp = &mut self.zp[..dp];
+        match &tree.proj {
+            None => zp.copy_from_slice(zt),
+            Some(p) => project(p, dp, zt, zp),
+        }
+        let mut n2 = 0.0;
+        for v in zp.iter() {
+            n2 += v * v;
+        }
+        self.zpn = n2.sqrt();
         self.full = full;
     }
 }
@@ -741,6 +744,24 @@ fn positive_time(field: &str, v: f64) -> Result<()> {
     }
 }
 
+/// a_iᵀv in the readout basis (column i of `readout_proj`). Below 8 dimensions nalgebra's
+/// dot product of dynamic vectors is a plain left-to-right sum from 0, so this loop gives the
+/// same number bit for bit without its shape checks; longer vectors go through nalgebra.
+#[inline]
+fn readout_dot(net: &LatentNetwork, i: usize, v: &DVector<f64>) -> f64 {
+    let d = net.readout_rank();
+    if d < 8 {
+        let a = &net.readout_proj().as_slice()[i * d..(i + 1) * d];
+        let mut s = 0.0;
+        for (x, y) in a.iter().zip(v.as_slice()) {
+            s += x * y;
+        }
+        s
+    } else {
+        net.readout_proj().column(i).dot(v)
+    }
+}
+
 /// Smallest τ > 0 with Cτ²/2 + slope·τ + m = 0 for m ≤ 0, C ≥ 0, in the cancellation-free
 /// form; +∞ if the bound never reaches 0, 0 if m = 0.
 fn quadratic_root(m: f64, slope: f64, curv: f64) -> f64 {
@@ -982,7 +1003,14 @@ impl EventSim {
         i: usize,
         t_rho: f64,
     ) -> f64 {
-        let v = net.readout_proj().column(i).dot(zt) - state.reset_term(net, i, t_rho);
+        Self::margin_given_reset(net, zt, i, state.reset_term(net, i, t_rho))
+    }
+
+    /// [`Self::scaled_margin`] with the reset term κρ_i already evaluated (the same number,
+    /// so callers that need it twice at one time pay for one exponential).
+    #[inline]
+    fn margin_given_reset(net: &LatentNetwork, zt: &DVector<f64>, i: usize, reset: f64) -> f64 {
+        let v = readout_dot(net, i, zt) - reset;
         (v - net.thresholds()[i]) / net.readout_norms()[i]
     }
 
@@ -1107,9 +1135,14 @@ impl EventSim {
     /// d/dτ upper bound of neuron i's scaled margin from the current z̃ (readout velocity
     /// `uw`) and its trace decay.
     fn margin_slope(&self, i: usize, t: f64) -> f64 {
+        self.slope_given_reset(i, self.state.reset_term(&self.net, i, t))
+    }
+
+    /// [`Self::margin_slope`] with the reset term κρ_i(t) already evaluated.
+    #[inline]
+    fn slope_given_reset(&self, i: usize, reset: f64) -> f64 {
         let nr = self.net.readout_norms()[i];
-        self.net.readout_proj().column(i).dot(&self.uw) / nr
-            + self.net.pop(i).lambda_rho_per_s * self.state.reset_term(&self.net, i, t) / nr
+        readout_dot(&self.net, i, &self.uw) / nr + self.net.pop(i).lambda_rho_per_s * reset / nr
     }
 
     /// The eligible neuron (eligibility at t) with the largest scaled margin at z̃ (or at the
@@ -1186,8 +1219,9 @@ impl EventSim {
             let i = c as usize;
             state.eligible(net, i, t) && {
                 stats.voltage_evals += 2;
-                Self::scaled_margin(net, state, near, i, t_rho)
-                    .max(Self::scaled_margin(net, state, far, i, t_rho))
+                let reset = state.reset_term(net, i, t_rho);
+                Self::margin_given_reset(net, near, i, reset)
+                    .max(Self::margin_given_reset(net, far, i, reset))
                     >= lower
             }
         });
@@ -1244,9 +1278,9 @@ impl EventSim {
             self.stats.voltage_evals += self.cand.len() as u64;
             for &c in &self.cand {
                 let i = c as usize;
-                let m =
-                    (Self::scaled_margin(&self.net, &self.state, &self.zt, i, s) + slack).min(0.0);
-                tau = tau.min(quadratic_root(m, self.margin_slope(i, s), curv));
+                let reset = self.state.reset_term(&self.net, i, s);
+                let m = (Self::margin_given_reset(&self.net, &self.zt, i, reset) + slack).min(0.0);
+                tau = tau.min(quadratic_root(m, self.slope_given_reset(i, reset), curv));
             }
             if s + tau >= t_end {
                 return None;
