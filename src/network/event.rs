@@ -148,7 +148,7 @@ struct ReadoutTree {
     d: usize,
     /// Dimension d_p of the population's span.
     dp: usize,
-    /// P, d × d_p, row-major (P[k][j] at k·d_p + j); `None` when the span is everything.
+    /// Pᵀ, d_p × d, row-major (P[k][j] at j·d + k); `None` when the span is everything.
     proj: Option<Vec<f64>>,
     /// Relative rounding allowance of the node bounds (times the full ‖z̃‖).
     tol: f64,
@@ -195,7 +195,7 @@ struct Forest {
 }
 
 /// Orthonormal basis of the span of the unit directions `ids` (rows of `unit`, d each), as
-/// (d_p, P row-major, largest ‖(I − PPᵀ)u_i‖); `None` for P when the span is all of R^d or
+/// (d_p, Pᵀ row-major, largest ‖(I − PPᵀ)u_i‖); `None` for P when the span is all of R^d or
 /// the directions do not sit in a smaller span to within 1e-9.
 fn population_span(unit: &[f64], ids: &[u32], d: usize) -> (usize, Option<Vec<f64>>, f64) {
     let mut gram = DMatrix::<f64>::zeros(d, d);
@@ -219,7 +219,7 @@ fn population_span(unit: &[f64], ids: &[u32], d: usize) -> (usize, Option<Vec<f6
     let mut p = vec![0.0; d * dp];
     for r in 0..d {
         for (j, &k) in keep.iter().enumerate() {
-            p[r * dp + j] = eig.eigenvectors[(r, k)];
+            p[j * d + r] = eig.eigenvectors[(r, k)];
         }
     }
     let mut worst: f64 = 0.0;
@@ -229,7 +229,7 @@ fn population_span(unit: &[f64], ids: &[u32], d: usize) -> (usize, Option<Vec<f6
         project(&p, dp, u, &mut c);
         let mut res2 = 0.0;
         for r in 0..d {
-            let back: f64 = (0..dp).map(|j| p[r * dp + j] * c[j]).sum();
+            let back: f64 = (0..dp).map(|j| p[j * d + r] * c[j]).sum();
             res2 += (u[r] - back) * (u[r] - back);
         }
         worst = worst.max(res2.sqrt());
@@ -240,15 +240,16 @@ fn population_span(unit: &[f64], ids: &[u32], d: usize) -> (usize, Option<Vec<f6
     (dp, Some(p), worst)
 }
 
-/// out = Pᵀv for P (len(v) × d_p, row-major).
+/// out = Pᵀv, with Pᵀ given row-major (d_p rows of len(v)).
 #[inline]
-fn project(p: &[f64], dp: usize, v: &[f64], out: &mut [f64]) {
-    out[..dp].iter_mut().for_each(|o| *o = 0.0);
-    for (r, &vr) in v.iter().enumerate() {
-        let row = &p[r * dp..(r + 1) * dp];
-        for (o, &pj) in out[..dp].iter_mut().zip(row) {
-            *o += pj * vr;
+fn project(pt: &[f64], dp: usize, v: &[f64], out: &mut [f64]) {
+    let d = v.len();
+    for (j, o) in out[..dp].iter_mut().enumerate() {
+        let mut acc = 0.0;
+        for (a, b) in pt[j * d..(j + 1) * d].iter().zip(v) {
+            acc += a * b;
         }
+        *o = acc;
     }
 }
 
