@@ -194,9 +194,18 @@ fn run_experiment(
     let cfg = load(experiment)?;
     let out = out.unwrap_or_else(|| PathBuf::from("out").join(&cfg.name));
     let pool = thread_pool(threads)?;
-    let total = cfg.sigma_grid().len() as u64 * cfg.sweep.seeds as u64;
+    let rate_runs = cfg.sigma_grid().len() as u64 * cfg.sweep.seeds as u64;
+    let spiking_runs = spindle::experiments::spiking_half::points(&cfg).len() as u64;
+    let total = rate_runs + spiking_runs;
     let bar = progress_bar(total);
-    eprintln!("running {} ({} runs) ...", cfg.name, total);
+    if spiking_runs > 0 {
+        eprintln!(
+            "running {} ({rate_runs} rate runs, then {spiking_runs} spiking runs) ...",
+            cfg.name
+        );
+    } else {
+        eprintln!("running {} ({total} runs) ...", cfg.name);
+    }
     let done = std::sync::atomic::AtomicU64::new(0);
     let plain = bar.is_hidden();
     let tick = || {

@@ -125,3 +125,32 @@ fn the_bicycle_pelvic_signal_is_almost_fully_predictable_unlike_the_cip_ankle_si
     let c = ratio(&cip, 1e-2);
     assert!(c > 0.5, "CIP sd(e)/sd(y) = {c}");
 }
+
+#[test]
+fn the_spiking_half_resumes_from_its_stored_points_with_an_identical_table() {
+    let mut cfg = config("bdp");
+    cfg.sim.duration_s = 1.5;
+    cfg.sim.warmup_s = 0.5;
+    cfg.sweep.sigma_max = 1e-8;
+    let dir = std::env::temp_dir().join(format!("spindle_spiking_resume_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    balance::run(&cfg, Some(&dir), &|| {}).unwrap();
+    let first = std::fs::read(dir.join("summary_spiking.csv")).unwrap();
+    let stored: Vec<_> = std::fs::read_dir(dir.join("points_spiking"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "toml") && !p.ends_with("experiment.toml"))
+        .collect();
+    assert_eq!(stored.len(), 1, "one spiking point (σ = 1e-9, seed 0)");
+    // A rerun with the point present reads it; with it gone recomputes it: same bytes.
+    balance::run(&cfg, Some(&dir), &|| {}).unwrap();
+    assert_eq!(std::fs::read(dir.join("summary_spiking.csv")).unwrap(), first);
+    std::fs::remove_file(&stored[0]).unwrap();
+    balance::run(&cfg, Some(&dir), &|| {}).unwrap();
+    assert_eq!(std::fs::read(dir.join("summary_spiking.csv")).unwrap(), first);
+    // A different spiking section refuses the stored points rather than mixing them.
+    cfg.spiking.as_mut().unwrap().neurons = Some(100);
+    let err = balance::run(&cfg, Some(&dir), &|| {}).unwrap_err().to_string();
+    assert!(err.contains("points_spiking"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

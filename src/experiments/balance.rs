@@ -83,7 +83,14 @@ pub fn run_sharded(
         return Ok(None);
     }
     let mut report = report(cfg, &setup, &sweep)?;
-    report.spiking = super::spiking_half::run(cfg, &setup, progress)?;
+    report.spiking = super::spiking_half::run(
+        cfg,
+        &setup,
+        &sweep.runs,
+        report.example_sigma,
+        out,
+        progress,
+    )?;
     report.wall_s = started.elapsed().as_secs_f64();
     report.started_utc = started_utc;
     report.points_computed = sweep.computed;

@@ -184,17 +184,47 @@ pub fn balance(dir: &Path, setup: &Setup, r: &BalanceReport) -> Result<()> {
         ));
         p.hlines
             .push((setup.target[0].to_degrees(), "target c".into()));
+        let mut panels = vec![p];
+        if let (Some(sp), Some(s)) = (&r.spiking, r.spiking.as_ref().and_then(|s| s.example_sigma)) {
+            if let Some((rate, spiking)) = &sp.example_traces {
+                panels.push(same_noise_panel(setup, labels.angle, s, rate, spiking));
+            }
+        }
+        let rows = panels.len() as u32;
         save(
             &Figure {
-                panels: vec![p],
+                panels,
                 columns: 1,
                 width_px: 1200,
-                height_px: 480,
+                height_px: 480 * rows,
             },
             &dir.join(format!("{}c", labels.stem)),
         )?;
     }
     Ok(())
+}
+
+/// Rate and spiking traces on the same noise (seed 0).
+fn same_noise_panel(setup: &Setup, angle: &str, sigma: f64, rate: &[f64], spiking: &[f64]) -> Panel {
+    let dt = setup.loop_spec.dt_s;
+    let t = |n: usize| -> Vec<f64> {
+        (0..n)
+            .map(|k| setup.loop_spec.warmup_s + k as f64 * dt)
+            .collect()
+    };
+    let deg = |v: &[f64]| -> Vec<f64> { v.iter().map(|x| x.to_degrees()).collect() };
+    let mut p = Panel::new(
+        format!("C  {angle} at σ = {sigma:.3e}, rate and spiking controllers on the same noise"),
+        "time (s)",
+        format!("{angle} (deg)"),
+    );
+    p.legend = Legend::UpperLeft;
+    p.series
+        .push(Series::new("rate (LQG)", t(rate.len()), deg(rate)));
+    p.series.push(
+        Series::new("spiking", t(spiking.len()), deg(spiking)).color(3),
+    );
+    p
 }
 
 /// Fig. 4A's second axis: the largest steering angle in each (one-minute) run against the

@@ -4,6 +4,7 @@
 //! same rows as the rate runs.
 
 use super::compare::resolve_network;
+use super::store::PointStore;
 use super::sweep::{aggregate, run_point_with, RunResult, Setup, SigmaRow};
 use crate::config::ExperimentConfig;
 use crate::error::Result;
@@ -12,6 +13,7 @@ use crate::network::controller::{SpikingController, SpikingOptions};
 use crate::network::spec::NetworkSpec;
 use rayon::prelude::*;
 use serde::Serialize;
+use std::path::Path;
 
 /// The spiking runs of a sweep, summarised like the rate runs.
 #[derive(Clone, Debug, Serialize)]
@@ -24,6 +26,11 @@ pub struct SpikingHalf {
     pub first_fall_sigma: Option<f64>,
     /// Largest mean RMSD (deg) at a σ where no spiking run fell.
     pub largest_controlled_rmsd_deg: Option<f64>,
+    /// Same-noise example: σ, and the balance-angle traces (rad) of the rate and the spiking
+    /// run at that σ with seed 0 (the upright spiking run nearest the rate example σ).
+    pub example_sigma: Option<f64>,
+    #[serde(skip)]
+    pub example_traces: Option<(Vec<f64>, Vec<f64>)>,
     #[serde(skip)]
     pub runs: Vec<RunResult>,
 }
@@ -60,17 +67,26 @@ pub fn points(cfg: &ExperimentConfig) -> Vec<(usize, usize)> {
 pub fn run(
     cfg: &ExperimentConfig,
     setup: &Setup,
+    rate_runs: &[RunResult],
+    example_sigma: f64,
+    out: Option<&Path>,
     progress: &(dyn Fn() + Sync),
 ) -> Result<Option<SpikingHalf>> {
     let Some(spec) = spec_of(cfg)? else {
         return Ok(None);
     };
+    // Finished points are kept in `<out>/points_spiking`, so a rerun resumes.
+    let store = out.map(|o| PointStore::open_spiking(o, cfg)).transpose()?;
     let sigmas = cfg.sigma_grid();
     let pts = points(cfg);
     let dt = setup.loop_spec.dt_s;
     let runs: Vec<RunResult> = pts
         .par_iter()
         .map(|&(i, k)| {
+            if let Some(done) = store.as_ref().map(|s| s.load(i, k)).transpose()?.flatten() {
+                progress();
+                return Ok(done);
+            }
             let design = setup.design(cfg, sigmas[i])?;
             let net = compile_controller(&design, dt, &setup.target, &spec)?;
             let opts = SpikingOptions {
@@ -79,9 +95,12 @@ pub fn run(
                 silencing: None,
             };
             let ctl = SpikingController::new(net, dt, opts)?;
-            let r = run_point_with(cfg, setup, &design, i, k, sigmas[i], ctl);
+            let r = run_point_with(cfg, setup, &design, i, k, sigmas[i], ctl)?;
+            if let Some(s) = &store {
+                s.save(&r)?;
+            }
             progress();
-            r
+            Ok(r)
         })
         .collect::<Result<_>>()?;
     let rows: Vec<SigmaRow> = aggregate(&sigmas, &runs)
@@ -94,12 +113,27 @@ pub fn run(
         .filter(|r| r.fell_fraction == 0.0 && r.rmsd_deg_mean.is_finite())
         .map(|r| r.rmsd_deg_mean)
         .reduce(f64::max);
+    let example = runs
+        .iter()
+        .filter(|r| r.seed_index == 0 && !r.fell && !r.theta.is_empty())
+        .min_by(|a, b| {
+            let d = |r: &RunResult| (r.sigma.ln() - example_sigma.ln()).abs();
+            d(a).total_cmp(&d(b))
+        })
+        .and_then(|s| {
+            rate_runs
+                .iter()
+                .find(|r| r.sigma_index == s.sigma_index && r.seed_index == 0)
+                .map(|r| (s.sigma, (r.theta.clone(), s.theta.clone())))
+        });
     Ok(Some(SpikingHalf {
         network: spec.name.clone(),
         recurrent_neurons: spec.recurrent.neurons,
         rows,
         first_fall_sigma,
         largest_controlled_rmsd_deg,
+        example_sigma: example.as_ref().map(|e| e.0),
+        example_traces: example.map(|e| e.1),
         runs,
     }))
 }

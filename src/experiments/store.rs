@@ -62,10 +62,35 @@ pub fn fingerprint(cfg: &ExperimentConfig) -> Result<String> {
     toml::to_string(&c).map_err(|e| SpindleError::Usage(format!("cannot serialise config: {e}")))
 }
 
+/// The same for the spiking half's points, which also depend on its `[spiking]` section.
+pub fn spiking_fingerprint(cfg: &ExperimentConfig) -> Result<String> {
+    let mut c = cfg.clone();
+    c.name = String::new();
+    c.description = String::new();
+    c.output = Default::default();
+    toml::to_string(&c).map_err(|e| SpindleError::Usage(format!("cannot serialise config: {e}")))
+}
+
+type Fingerprint = fn(&ExperimentConfig) -> Result<String>;
+
 impl PointStore {
     /// Opens (creating) `<run>/points`, refusing points made by a different config.
     pub fn open(run_dir: &Path, cfg: &ExperimentConfig) -> Result<Self> {
-        let dir = run_dir.join("points");
+        Self::open_in(run_dir, "points", cfg, fingerprint)
+    }
+
+    /// Opens (creating) `<run>/points_spiking`, for the spiking half of a sweep.
+    pub fn open_spiking(run_dir: &Path, cfg: &ExperimentConfig) -> Result<Self> {
+        Self::open_in(run_dir, "points_spiking", cfg, spiking_fingerprint)
+    }
+
+    fn open_in(
+        run_dir: &Path,
+        folder: &str,
+        cfg: &ExperimentConfig,
+        fingerprint: Fingerprint,
+    ) -> Result<Self> {
+        let dir = run_dir.join(folder);
         let stamp = dir.join("experiment.toml");
         let mine = fingerprint(cfg)?;
         if stamp.exists() {
