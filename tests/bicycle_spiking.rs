@@ -148,7 +148,10 @@ fn the_spiking_half_resumes_from_its_stored_points_with_an_identical_table() {
     std::fs::remove_file(&stored[0]).unwrap();
     balance::run(&cfg, Some(&dir), &|| {}).unwrap();
     assert_eq!(std::fs::read(dir.join("summary_spiking.csv")).unwrap(), first);
-    // A different spiking section refuses the stored points rather than mixing them.
+    // Selecting more points reuses the stored one; a different network refuses them.
+    cfg.spiking.as_mut().unwrap().sigma_max = Some(1e-9);
+    balance::run(&cfg, Some(&dir), &|| {}).unwrap();
+    assert_eq!(std::fs::read(dir.join("summary_spiking.csv")).unwrap(), first);
     cfg.spiking.as_mut().unwrap().neurons = Some(100);
     let err = balance::run(&cfg, Some(&dir), &|| {}).unwrap_err().to_string();
     assert!(err.contains("points_spiking"), "{err}");

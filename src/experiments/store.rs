@@ -62,12 +62,18 @@ pub fn fingerprint(cfg: &ExperimentConfig) -> Result<String> {
     toml::to_string(&c).map_err(|e| SpindleError::Usage(format!("cannot serialise config: {e}")))
 }
 
-/// The same for the spiking half's points, which also depend on its `[spiking]` section.
+/// The same for the spiking half's points, which also depend on its network (not on which
+/// points the section selects, so widening the selection reuses the points already run).
 pub fn spiking_fingerprint(cfg: &ExperimentConfig) -> Result<String> {
     let mut c = cfg.clone();
     c.name = String::new();
     c.description = String::new();
     c.output = Default::default();
+    if let Some(sp) = c.spiking.as_mut() {
+        sp.seeds = 1;
+        sp.sigma_stride = 1;
+        sp.sigma_max = None;
+    }
     toml::to_string(&c).map_err(|e| SpindleError::Usage(format!("cannot serialise config: {e}")))
 }
 
