@@ -3,10 +3,15 @@
 use clap::{Parser, Subcommand, ValueEnum};
 use spindle::config::{ExperimentConfig, DEFAULT_EXPERIMENT};
 use spindle::error::{Result, SpindleError};
-use spindle::experiments::{balance, compare};
+use spindle::experiments::{balance, compare, scaling, silencing, study};
 use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
+
+/// Counts heap bytes per thread, so the scaling study can report one run's memory while
+/// runs share the process (see `spindle::experiments::study`).
+#[global_allocator]
+static ALLOC: study::CountingAllocator = study::CountingAllocator;
 
 #[derive(Parser)]
 #[command(
@@ -174,6 +179,14 @@ fn run_experiment(
         Some(path) => std::fs::read_to_string(path).map_err(|e| SpindleError::io(path, e))?,
         None => DEFAULT_EXPERIMENT.to_string(),
     };
+    if let Some(kind) = study::study_kind(&text) {
+        if shard.count != 1 {
+            return Err(SpindleError::Usage(
+                "--shard applies to sigma sweeps only".into(),
+            ));
+        }
+        return run_study(&kind, experiment.as_deref(), out, threads);
+    }
     if compare::is_comparison_text(&text) {
         if shard.count != 1 {
             return Err(SpindleError::Usage(
@@ -217,6 +230,47 @@ fn run_experiment(
             shard.count,
             out.join("points").display()
         ),
+    }
+    Ok(())
+}
+
+/// The scaling and silencing studies (told apart by their `study` key).
+fn run_study(
+    kind: &str,
+    path: Option<&std::path::Path>,
+    out: Option<PathBuf>,
+    threads: Option<usize>,
+) -> Result<()> {
+    let path = path.ok_or_else(|| SpindleError::Usage("a study needs its config file".into()))?;
+    let pool = thread_pool(threads)?;
+    let progress = |line: &str| eprintln!("{line}");
+    match kind {
+        "scaling" => {
+            let cfg = scaling::load_scaling(path)?;
+            let out = out.unwrap_or_else(|| PathBuf::from("out").join(&cfg.name));
+            eprintln!("running {} ({} runs) ...", cfg.name, cfg.points().len());
+            let result = pool.install(|| scaling::run_scaling(&cfg, Some(&out), &progress))?;
+            print!("{}", scaling::summary_text(&cfg, &result));
+            println!("outputs: {} (summary.csv/json, fits.json, runs.csv, .npy, scaling.png/svg, manifest.json)", out.display());
+        }
+        "silencing" => {
+            let cfg = silencing::load_silencing(path)?;
+            let out = out.unwrap_or_else(|| PathBuf::from("out").join(&cfg.name));
+            eprintln!("running {} ...", cfg.name);
+            let result = pool.install(|| silencing::run_silencing(&cfg, Some(&out), &progress))?;
+            print!("{}", silencing::summary_text(&cfg, &result));
+            println!(
+                "outputs: {} (summary.csv/json, runs.json, .npy, silencing.png/svg, manifest.json)",
+                out.display()
+            );
+        }
+        other => {
+            return Err(SpindleError::invalid(
+                "study",
+                other,
+                "known studies: scaling, silencing",
+            ))
+        }
     }
     Ok(())
 }
@@ -379,7 +433,12 @@ fn bench_scn(neurons: usize, duration_s: f64, mode: BenchMode, dt_s: f64, seed: 
 fn list() -> Result<()> {
     println!("experiments (spindle run experiments/<file>):");
     for (file, text) in spindle::config::SHIPPED_EXPERIMENTS {
-        let description = if compare::is_comparison_text(text) {
+        let description = if let Some(kind) = study::study_kind(text) {
+            match kind.as_str() {
+                "scaling" => scaling::parse_scaling(text, file, None)?.description,
+                _ => silencing::parse_silencing(text, file, None)?.description,
+            }
+        } else if compare::is_comparison_text(text) {
             compare::parse_comparison(text, file, None)?.description
         } else {
             ExperimentConfig::parse(text, file)?.description

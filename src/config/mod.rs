@@ -47,6 +47,18 @@ pub const SHIPPED_EXPERIMENTS: &[(&str, &str)] = &[
         "fig4_bdp_steer_unsaturated.toml",
         include_str!("../../experiments/fig4_bdp_steer_unsaturated.toml"),
     ),
+    (
+        "scaling_cip.toml",
+        include_str!("../../experiments/scaling_cip.toml"),
+    ),
+    (
+        "scaling_bdp.toml",
+        include_str!("../../experiments/scaling_bdp.toml"),
+    ),
+    (
+        "silencing_cip.toml",
+        include_str!("../../experiments/silencing_cip.toml"),
+    ),
 ];
 
 /// A whole experiment file.

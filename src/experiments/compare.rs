@@ -181,12 +181,13 @@ pub fn load_comparison(path: &Path) -> Result<ComparisonConfig> {
     parse_comparison(&text, &path.display().to_string(), base.as_deref())
 }
 
-/// True if `text` looks like a comparison config (it names a `network`), so the CLI can
-/// dispatch `spindle run FILE` between balance and comparison experiments.
+/// True if `text` looks like a comparison config (it names a `network` and is not a
+/// `study`), so the CLI can dispatch `spindle run FILE` between balance and comparison
+/// experiments.
 pub fn is_comparison_text(text: &str) -> bool {
     toml::from_str::<toml::Value>(text)
         .ok()
-        .and_then(|v| v.get("network").map(|n| n.is_str()))
+        .map(|v| v.get("network").is_some_and(|n| n.is_str()) && v.get("study").is_none())
         .unwrap_or(false)
 }
 

@@ -55,3 +55,6 @@ pub fn synth_plant(kind: &str, dt_s: f64, sigma: f64) -> crate::Result<serde_jso
     Ok(value)
 }
 pub mod compare;
+pub mod scaling;
+pub mod silencing;
+pub mod study;

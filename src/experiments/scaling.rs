@@ -1,0 +1,984 @@
+//! Network-size scaling study: the spiking controller beside the rate reference on the same
+//! noise, for recurrent sizes N on a log grid, several seeds per N, under each resolution rule
+//! (‖Γ_i‖ fixed, or ∝ 1/N with pools grown in proportion).
+//!
+//! Per point it records what [`compare_point`] measures (RMS θ difference to the rate run,
+//! x̂ error against the shadow estimator, spikes per neuron per second per layer, CV of the
+//! recurrent ISIs, wall time) plus the run's peak heap growth ([`super::study`] explains the
+//! meter), and fits log–log slopes with 95 % confidence intervals over N. Points are stored as
+//! they finish in `<out>/points/`, so an interrupted study resumes.
+//!
+//! Config (`experiments/scaling_cip.toml`, `version = 1`, strict):
+//!
+//! ```toml
+//! version = 1
+//! study = "scaling"
+//! name = "scaling_cip"
+//! network = "../networks/default.toml"   # the base spec; each rule overrides its resolutions
+//! sigma = 1e-2
+//! seed = 1
+//! neurons = [10, 100, 1000]
+//! seeds = [4, 4, 2]          # per N (or one value for every N)
+//! fit_min_neurons = 10       # fits use points with N ≥ this
+//! [[rules]]
+//! scaling = "inverse_n"      # or "fixed"
+//! recurrent_resolution = 10.0
+//! afferent_resolution = 7.5
+//! motor_resolution = 5.0
+//! pools_per_recurrent = 0.25 # pool units per sign per recurrent neuron; 0: the spec's sizes
+//! [plant] / [control] / [sim]  # as in a comparison
+//! ```
+
+use super::balance::{finish_staging, staging_dir};
+use super::compare::{compare_point, ComparisonConfig};
+use super::mix_seed;
+use super::study::{
+    base_comparison, config_dir, fingerprint, peak_heap_growth, run_queue, PointFolder,
+};
+use super::sweep::Setup;
+use crate::analysis::fit::{fit_loglog, LogLogFit};
+use crate::analysis::stats;
+use crate::config::{ControlSection, PlantSection, SimSection};
+use crate::error::{Result, SpindleError};
+use crate::export::atomic::write_bytes;
+use crate::export::figures::{save, Figure, Legend, Panel, Series, Style};
+use crate::export::manifest::{ArrayEntry, Manifest};
+use crate::export::npy::write_npy;
+use crate::network::spec::{NetworkSpec, Scaling};
+use serde::{Deserialize, Serialize};
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// The scaling config format this build reads.
+pub const SCALING_VERSION: u32 = 1;
+
+/// A scaling study config.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScalingConfig {
+    pub version: u32,
+    /// Must be `"scaling"`.
+    pub study: String,
+    pub name: String,
+    #[serde(default)]
+    pub description: String,
+    /// Base network spec (path relative to this file, or a shipped name).
+    pub network: String,
+    pub sigma: f64,
+    /// Base seed: seed index j uses noise stream mix_seed(seed, 0, j) and decoder directions
+    /// mix_seed(spec seed, 1, j), the same for every N and rule.
+    pub seed: u64,
+    /// Recurrent sizes.
+    pub neurons: Vec<i64>,
+    /// Seeds per N: one value for all, or one per entry of `neurons`.
+    pub seeds: Vec<i64>,
+    /// Log–log fits use the points with N ≥ this (default: all).
+    #[serde(default = "one")]
+    pub fit_min_neurons: i64,
+    pub rules: Vec<RuleSection>,
+    pub plant: PlantSection,
+    pub control: ControlSection,
+    pub sim: SimSection,
+    #[serde(default)]
+    pub output: StudyOutput,
+    #[serde(skip)]
+    pub base: Option<ComparisonConfig>,
+}
+
+fn one() -> i64 {
+    1
+}
+
+/// One resolution rule.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RuleSection {
+    pub scaling: Scaling,
+    /// ‖Γ_i‖ (fixed) or ‖Γ_i‖·N (inverse_n), in units of the stationary spread of x̂.
+    pub recurrent_resolution: f64,
+    /// Afferent decoder (fixed) or decoder × units per sign (inverse_n).
+    pub afferent_resolution: f64,
+    pub motor_resolution: f64,
+    /// Pool units per sign per recurrent neuron (at least 1); 0 keeps the spec's pool sizes.
+    #[serde(default)]
+    pub pools_per_recurrent: f64,
+    /// Pool units per sign never exceed this (default: no cap). Beyond the cap the pools'
+    /// decoders stop shrinking, so their coding error stops falling.
+    #[serde(default)]
+    pub pools_max_per_sign: Option<i64>,
+    /// This rule runs only the N of the grid up to this (default: all); for a rule whose
+    /// largest networks cost too much wall time.
+    #[serde(default)]
+    pub max_neurons: Option<i64>,
+}
+
+/// What to write.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StudyOutput {
+    #[serde(default)]
+    pub no_figures: bool,
+}
+
+impl RuleSection {
+    /// Short label (`fixed`, `inverse_n`).
+    pub fn label(&self) -> &'static str {
+        match self.scaling {
+            Scaling::Fixed => "fixed",
+            Scaling::InverseN => "inverse_n",
+        }
+    }
+}
+
+/// Parses and validates scaling TOML; paths resolve against `base_dir`.
+pub fn parse_scaling(text: &str, origin: &str, base_dir: Option<&Path>) -> Result<ScalingConfig> {
+    let mut cfg: ScalingConfig = toml::from_str(text).map_err(|e| SpindleError::ConfigParse {
+        path: origin.to_string(),
+        message: e.to_string(),
+    })?;
+    if cfg.version != SCALING_VERSION {
+        return Err(SpindleError::invalid(
+            "version",
+            cfg.version,
+            format!("this build reads version {SCALING_VERSION}"),
+        ));
+    }
+    if cfg.study != "scaling" {
+        return Err(SpindleError::invalid(
+            "study",
+            &cfg.study,
+            "expected \"scaling\"",
+        ));
+    }
+    cfg.base = Some(base_comparison(
+        &cfg.name,
+        &cfg.network,
+        cfg.sigma,
+        cfg.seed,
+        &cfg.plant,
+        &cfg.control,
+        &cfg.sim,
+        origin,
+        base_dir,
+    )?);
+    cfg.validate()?;
+    Ok(cfg)
+}
+
+/// Reads a scaling config file.
+pub fn load_scaling(path: &Path) -> Result<ScalingConfig> {
+    let text = std::fs::read_to_string(path).map_err(|e| SpindleError::io(path, e))?;
+    parse_scaling(&text, &path.display().to_string(), Some(&config_dir(path)))
+}
+
+impl ScalingConfig {
+    /// Checks what serde cannot (the shared sections were checked by the comparison rules).
+    pub fn validate(&self) -> Result<()> {
+        if self.neurons.is_empty() {
+            return Err(SpindleError::invalid(
+                "neurons",
+                "[]",
+                "need at least one N",
+            ));
+        }
+        for (i, n) in self.neurons.iter().enumerate() {
+            if *n < 1 || *n > (1 << 28) {
+                return Err(SpindleError::invalid(
+                    format!("neurons[{i}]"),
+                    n,
+                    "must be a whole number ≥ 1",
+                ));
+            }
+        }
+        if self.seeds.len() != 1 && self.seeds.len() != self.neurons.len() {
+            return Err(SpindleError::invalid(
+                "seeds",
+                format!("{} values", self.seeds.len()),
+                format!(
+                    "give one value for every N or one per N ({} values)",
+                    self.neurons.len()
+                ),
+            ));
+        }
+        for (i, s) in self.seeds.iter().enumerate() {
+            if *s < 1 || *s > 10_000 {
+                return Err(SpindleError::invalid(
+                    format!("seeds[{i}]"),
+                    s,
+                    "must be a whole number in [1, 10000]",
+                ));
+            }
+        }
+        if self.fit_min_neurons < 1 {
+            return Err(SpindleError::invalid(
+                "fit_min_neurons",
+                self.fit_min_neurons,
+                "must be ≥ 1",
+            ));
+        }
+        if self.rules.is_empty() {
+            return Err(SpindleError::invalid(
+                "rules",
+                "[]",
+                "need at least one rule",
+            ));
+        }
+        for (i, r) in self.rules.iter().enumerate() {
+            for (name, v) in [
+                ("recurrent_resolution", r.recurrent_resolution),
+                ("afferent_resolution", r.afferent_resolution),
+                ("motor_resolution", r.motor_resolution),
+            ] {
+                if !(v.is_finite() && v > 0.0) {
+                    return Err(SpindleError::invalid(
+                        format!("rules[{i}].{name}"),
+                        v,
+                        "must be finite and > 0",
+                    ));
+                }
+            }
+            for (name, v) in [
+                ("pools_max_per_sign", r.pools_max_per_sign),
+                ("max_neurons", r.max_neurons),
+            ] {
+                if let Some(v) = v {
+                    if v < 1 {
+                        return Err(SpindleError::invalid(
+                            format!("rules[{i}].{name}"),
+                            v,
+                            "must be a whole number ≥ 1",
+                        ));
+                    }
+                }
+            }
+            let p = r.pools_per_recurrent;
+            if !(p.is_finite() && p >= 0.0) {
+                return Err(SpindleError::invalid(
+                    format!("rules[{i}].pools_per_recurrent"),
+                    p,
+                    "must be finite and ≥ 0",
+                ));
+            }
+        }
+        // Every spec of the grid must be valid before anything runs.
+        for r in 0..self.rules.len() {
+            for &n in &self.neurons {
+                self.spec_for(r, n as usize, 0)?.validate()?;
+            }
+        }
+        Ok(())
+    }
+
+    fn base(&self) -> Result<&ComparisonConfig> {
+        self.base
+            .as_ref()
+            .ok_or_else(|| SpindleError::Usage("scaling config was not resolved".into()))
+    }
+
+    /// Seeds at N index `i`.
+    pub fn seeds_at(&self, i: usize) -> usize {
+        let s = if self.seeds.len() == 1 {
+            self.seeds[0]
+        } else {
+            self.seeds[i]
+        };
+        s.max(1) as usize
+    }
+
+    /// The network of rule `r` at N recurrent neurons and seed index `j`.
+    pub fn spec_for(&self, r: usize, n: usize, j: usize) -> Result<NetworkSpec> {
+        let rule = &self.rules[r];
+        let mut spec = self.base()?.spec()?.clone();
+        spec.scaling = rule.scaling;
+        spec.recurrent.neurons = n;
+        spec.recurrent.resolution = rule.recurrent_resolution;
+        spec.afferent.resolution = rule.afferent_resolution;
+        spec.motor.resolution = rule.motor_resolution;
+        if rule.pools_per_recurrent > 0.0 {
+            let cap = rule.pools_max_per_sign.map_or(usize::MAX, |c| c as usize);
+            let per_sign = ((n as f64 * rule.pools_per_recurrent).round() as usize).clamp(1, cap);
+            spec.afferent.neurons_per_sign = per_sign;
+            spec.motor.neurons_per_sign = per_sign;
+        }
+        spec.seed = mix_seed(spec.seed, 1, j as u64);
+        Ok(spec)
+    }
+
+    /// The noise seed of seed index `j`.
+    pub fn noise_seed(&self, j: usize) -> u64 {
+        mix_seed(self.seed, 0, j as u64)
+    }
+
+    /// Every point (rule, N index, seed index), rule major.
+    pub fn points(&self) -> Vec<(usize, usize, usize)> {
+        let mut v = Vec::new();
+        for r in 0..self.rules.len() {
+            let max = self.rules[r].max_neurons.unwrap_or(i64::MAX);
+            for i in (0..self.neurons.len()).filter(|&i| self.neurons[i] <= max) {
+                for j in 0..self.seeds_at(i) {
+                    v.push((r, i, j));
+                }
+            }
+        }
+        v
+    }
+
+    fn fingerprint(&self) -> Result<String> {
+        let mut c = self.clone();
+        c.name = String::new();
+        c.description = String::new();
+        c.output = StudyOutput::default();
+        c.fit_min_neurons = 1;
+        fingerprint(&c)
+    }
+}
+
+/// One finished (rule, N, seed) point.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct ScalingPoint {
+    pub rule: usize,
+    pub scaling: String,
+    pub neurons: usize,
+    pub seed_index: usize,
+    /// The noise seed (decimal text: TOML integers stop at 2⁶³).
+    pub seed: String,
+    pub afferent_per_sign: usize,
+    pub motor_per_sign: usize,
+    pub recurrent_decoder_norm: f64,
+    pub fell_rate: bool,
+    pub fell_spiking: bool,
+    /// RMS of θ_spiking − θ_rate over the common samples (deg).
+    pub theta_rms_diff_deg: f64,
+    pub rmsd_deg_rate: f64,
+    pub rmsd_deg_spiking: f64,
+    /// RMS over states of the normalised x̂ error (units of the stationary sd of x̂).
+    pub xhat_error_norm: f64,
+    /// x̂ error of the first state (rad).
+    pub xhat_error_first: f64,
+    pub torque_rms_error_nm: f64,
+    pub rate_hz_afferent: f64,
+    pub rate_hz_recurrent: f64,
+    pub rate_hz_motor: f64,
+    pub spikes_total: u64,
+    pub cv_isi: f64,
+    /// Wall time of the spiking run (compilation included) per simulated second (s/s).
+    pub wall_per_sim_s: f64,
+    pub wall_s_spiking: f64,
+    pub wall_s_rate: f64,
+    /// Peak heap growth of the point (MB = 1e6 bytes; NaN if the meter is not installed).
+    pub heap_peak_mb: f64,
+}
+
+fn run_point(
+    cfg: &ScalingConfig,
+    setup: &Setup,
+    design: &crate::control::lqg::LqgDesign,
+    (r, i, j): (usize, usize, usize),
+) -> Result<ScalingPoint> {
+    let n = cfg.neurons[i] as usize;
+    let spec = cfg.spec_for(r, n, j)?;
+    let seed = cfg.noise_seed(j);
+    let (c, heap) =
+        peak_heap_growth(|| compare_point(setup, design, &spec, cfg.sigma, seed, None, 0.0));
+    let c = c?;
+    let sim_s = cfg.sim.warmup_s + cfg.sim.duration_s;
+    let hz = |k: &str| c.rate_hz_per_layer.get(k).copied().unwrap_or(f64::NAN);
+    let e = &c.xhat_rms_error_normalised;
+    let xhat_error_norm = (e.iter().map(|v| v * v).sum::<f64>() / e.len().max(1) as f64).sqrt();
+    Ok(ScalingPoint {
+        rule: r,
+        scaling: cfg.rules[r].label().to_string(),
+        neurons: n,
+        seed_index: j,
+        seed: seed.to_string(),
+        afferent_per_sign: spec.afferent.neurons_per_sign,
+        motor_per_sign: spec.motor.neurons_per_sign,
+        recurrent_decoder_norm: spec.recurrent_decoder_norm(),
+        fell_rate: c.fell_rate,
+        fell_spiking: c.fell_spiking,
+        theta_rms_diff_deg: c.theta_rms_diff_deg,
+        rmsd_deg_rate: c.rmsd_deg_rate,
+        rmsd_deg_spiking: c.rmsd_deg_spiking,
+        xhat_error_norm,
+        xhat_error_first: c.xhat_rms_error.first().copied().unwrap_or(f64::NAN),
+        torque_rms_error_nm: c.torque_rms_error_nm,
+        rate_hz_afferent: hz("afferent"),
+        rate_hz_recurrent: hz("recurrent"),
+        rate_hz_motor: hz("motor"),
+        spikes_total: c.spikes_per_layer.values().sum(),
+        cv_isi: c.cv_isi,
+        wall_per_sim_s: c.wall_s_spiking / sim_s,
+        wall_s_spiking: c.wall_s_spiking,
+        wall_s_rate: c.wall_s_rate,
+        heap_peak_mb: heap.map(|b| b as f64 / 1e6).unwrap_or(f64::NAN),
+    })
+}
+
+/// The quantities summarised and fitted: (key, axis label, value of a point).
+type Quantity = (&'static str, &'static str, fn(&ScalingPoint) -> f64);
+
+/// Every summarised quantity.
+pub const QUANTITIES: &[Quantity] = &[
+    (
+        "theta_rms_diff_deg",
+        "RMS θ difference to rate run (deg)",
+        |p| p.theta_rms_diff_deg,
+    ),
+    ("xhat_error_norm", "x̂ error (stationary sd units)", |p| {
+        p.xhat_error_norm
+    }),
+    ("rate_hz_recurrent", "recurrent spikes / neuron / s", |p| {
+        p.rate_hz_recurrent
+    }),
+    ("rate_hz_afferent", "afferent spikes / neuron / s", |p| {
+        p.rate_hz_afferent
+    }),
+    ("rate_hz_motor", "motor spikes / neuron / s", |p| {
+        p.rate_hz_motor
+    }),
+    ("cv_isi", "CV of recurrent ISIs", |p| p.cv_isi),
+    ("wall_per_sim_s", "wall s per simulated s", |p| {
+        p.wall_per_sim_s
+    }),
+    ("heap_peak_mb", "peak heap of one run (MB)", |p| {
+        p.heap_peak_mb
+    }),
+];
+
+/// Quantities fitted against N.
+pub const FITTED: &[&str] = &[
+    "theta_rms_diff_deg",
+    "xhat_error_norm",
+    "rate_hz_recurrent",
+    "wall_per_sim_s",
+    "heap_peak_mb",
+];
+
+/// One (rule, N) row: mean and sd over the seeds whose two controllers stayed upright
+/// (the wall time and memory are over all seeds).
+#[derive(Clone, Debug, Serialize)]
+pub struct ScalingRow {
+    pub rule: usize,
+    pub scaling: String,
+    pub neurons: usize,
+    pub afferent_per_sign: usize,
+    pub motor_per_sign: usize,
+    pub recurrent_decoder_norm: f64,
+    pub runs: usize,
+    pub fell_spiking_fraction: f64,
+    pub fell_rate_fraction: f64,
+    /// Quantity key → (mean, sd).
+    pub mean: std::collections::BTreeMap<String, f64>,
+    pub sd: std::collections::BTreeMap<String, f64>,
+}
+
+/// A fit of one quantity against N under one rule.
+#[derive(Clone, Debug, Serialize)]
+pub struct ScalingFit {
+    pub rule: usize,
+    pub scaling: String,
+    pub quantity: String,
+    pub slope: Option<f64>,
+    pub slope_ci95: Option<f64>,
+    pub slope_stderr: Option<f64>,
+    pub intercept_log10: Option<f64>,
+    /// Points (runs) fitted and the N range.
+    pub points: usize,
+    pub neurons_min: usize,
+    pub neurons_max: usize,
+    /// Why there is no fit, if there is none.
+    pub note: Option<String>,
+}
+
+/// The study's results.
+pub struct ScalingOutput {
+    pub points: Vec<ScalingPoint>,
+    pub rows: Vec<ScalingRow>,
+    pub fits: Vec<ScalingFit>,
+    pub computed: usize,
+    pub wall_s: f64,
+}
+
+fn usable(p: &ScalingPoint, key: &str) -> bool {
+    // Error measures only mean something while both loops stand; costs count for every run.
+    matches!(key, "wall_per_sim_s" | "heap_peak_mb") || !(p.fell_rate || p.fell_spiking)
+}
+
+fn summarise(cfg: &ScalingConfig, points: &[ScalingPoint]) -> Vec<ScalingRow> {
+    let mut rows = Vec::new();
+    for (r, rule) in cfg.rules.iter().enumerate() {
+        for &n in &cfg.neurons {
+            let n = n as usize;
+            let here: Vec<&ScalingPoint> = points
+                .iter()
+                .filter(|p| p.rule == r && p.neurons == n)
+                .collect();
+            let Some(first) = here.first() else { continue };
+            let k = here.len() as f64;
+            let mut mean = std::collections::BTreeMap::new();
+            let mut sd = std::collections::BTreeMap::new();
+            for (key, _, f) in QUANTITIES {
+                let v: Vec<f64> = here
+                    .iter()
+                    .filter(|p| usable(p, key))
+                    .map(|p| f(p))
+                    .filter(|v| v.is_finite())
+                    .collect();
+                let m = if v.is_empty() {
+                    f64::NAN
+                } else {
+                    stats::mean(&v)
+                };
+                mean.insert(key.to_string(), m);
+                sd.insert(key.to_string(), stats::sample_sd(&v));
+            }
+            rows.push(ScalingRow {
+                rule: r,
+                scaling: rule.label().to_string(),
+                neurons: n,
+                afferent_per_sign: first.afferent_per_sign,
+                motor_per_sign: first.motor_per_sign,
+                recurrent_decoder_norm: first.recurrent_decoder_norm,
+                runs: here.len(),
+                fell_spiking_fraction: here.iter().filter(|p| p.fell_spiking).count() as f64 / k,
+                fell_rate_fraction: here.iter().filter(|p| p.fell_rate).count() as f64 / k,
+                mean,
+                sd,
+            });
+        }
+    }
+    rows
+}
+
+/// Fits every [`FITTED`] quantity against N per rule, on the individual runs with
+/// N ≥ `fit_min_neurons` (finite, positive values; error measures of upright runs only).
+pub fn fit_all(cfg: &ScalingConfig, points: &[ScalingPoint]) -> Vec<ScalingFit> {
+    let mut fits = Vec::new();
+    for (r, rule) in cfg.rules.iter().enumerate() {
+        for key in FITTED {
+            let f = QUANTITIES
+                .iter()
+                .find(|(k, _, _)| k == key)
+                .map(|(_, _, f)| *f)
+                .unwrap_or(|_| f64::NAN);
+            let (x, y): (Vec<f64>, Vec<f64>) = points
+                .iter()
+                .filter(|p| p.rule == r && p.neurons as i64 >= cfg.fit_min_neurons)
+                .filter(|p| usable(p, key))
+                .map(|p| (p.neurons as f64, f(p)))
+                .filter(|(_, v)| v.is_finite() && *v > 0.0)
+                .unzip();
+            let nmin = x.iter().cloned().fold(f64::INFINITY, f64::min);
+            let nmax = x.iter().cloned().fold(0.0, f64::max);
+            let fit: Result<LogLogFit> = fit_loglog(&x, &y);
+            let (fit, note) = match fit {
+                Ok(f) => (Some(f), None),
+                Err(e) => (None, Some(e.to_string())),
+            };
+            fits.push(ScalingFit {
+                rule: r,
+                scaling: rule.label().to_string(),
+                quantity: key.to_string(),
+                slope: fit.map(|f| f.slope),
+                slope_ci95: fit.map(|f| f.slope_ci95),
+                slope_stderr: fit.map(|f| f.slope_stderr),
+                intercept_log10: fit.map(|f| f.intercept),
+                points: x.len(),
+                neurons_min: if x.is_empty() { 0 } else { nmin as usize },
+                neurons_max: nmax as usize,
+                note,
+            });
+        }
+    }
+    fits
+}
+
+/// Runs (or resumes) the study and, if `out` is given, writes its run folder there.
+/// `progress` receives a line per finished point.
+pub fn run_scaling(
+    cfg: &ScalingConfig,
+    out: Option<&Path>,
+    progress: &(dyn Fn(&str) + Sync),
+) -> Result<ScalingOutput> {
+    let started = std::time::Instant::now();
+    let started_utc = humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string();
+    let base = cfg.base()?;
+    let exp = base.experiment_config();
+    let setup = Setup::new(&exp)?;
+    let design = setup.design(&exp, cfg.sigma)?;
+    let store = match out {
+        Some(dir) => Some(PointFolder::open(dir, &cfg.fingerprint()?)?),
+        None => None,
+    };
+    let items = cfg.points();
+    // Largest networks first: the longest runs must not start last.
+    let mut order: Vec<usize> = (0..items.len()).collect();
+    order.sort_by_key(|&k| {
+        let (r, i, _) = items[k];
+        let spec = cfg.spec_for(r, cfg.neurons[i] as usize, 0);
+        let size = spec
+            .map(|s| {
+                s.recurrent.neurons + 2 * (s.afferent.neurons_per_sign + s.motor.neurons_per_sign)
+            })
+            .unwrap_or(0);
+        (std::cmp::Reverse(size), k)
+    });
+    let computed = std::sync::atomic::AtomicUsize::new(0);
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    let total = items.len();
+    let points = run_queue(&items, &order, |&(r, i, j)| {
+        let key = format!("r{r}_n{i:02}_s{j:03}");
+        if let Some(p) = store
+            .as_ref()
+            .map(|s| s.load::<ScalingPoint>(&key))
+            .transpose()?
+            .flatten()
+        {
+            done.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            return Ok(p);
+        }
+        let p = run_point(cfg, &setup, &design, (r, i, j))?;
+        if let Some(s) = &store {
+            s.save(&key, &p)?;
+        }
+        computed.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let k = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+        progress(&format!(
+            "  [{k}/{total}] {} N = {}, seed {j}: Δθ {:.3e}°, {:.2} Hz/neuron, {:.3} wall s/sim s, {:.1} MB{}",
+            p.scaling,
+            p.neurons,
+            p.theta_rms_diff_deg,
+            p.rate_hz_recurrent,
+            p.wall_per_sim_s,
+            p.heap_peak_mb,
+            if p.fell_spiking { ", FELL" } else { "" }
+        ));
+        Ok(p)
+    })?;
+    let rows = summarise(cfg, &points);
+    let fits = fit_all(cfg, &points);
+    let output = ScalingOutput {
+        points,
+        rows,
+        fits,
+        computed: computed.into_inner(),
+        wall_s: started.elapsed().as_secs_f64(),
+    };
+    if let Some(dir) = out {
+        let tmp = staging_dir(&dir.join("result"))?;
+        let r = write_folder(&tmp, cfg, &output, &started_utc);
+        finish_staging(&tmp, &dir.join("result"), r)?;
+        // The tables and figures sit beside points/, the folder's stable part.
+        promote(&dir.join("result"), dir)?;
+    }
+    Ok(output)
+}
+
+/// Moves every file of `from` into `to` (replacing older copies) and removes `from`.
+pub(crate) fn promote(from: &Path, to: &Path) -> Result<()> {
+    let entries = std::fs::read_dir(from).map_err(|e| SpindleError::io(from, e))?;
+    for entry in entries {
+        let path = entry.map_err(|e| SpindleError::io(from, e))?.path();
+        if let Some(name) = path.file_name() {
+            let target = to.join(name);
+            std::fs::rename(&path, &target).map_err(|e| SpindleError::io(&target, e))?;
+        }
+    }
+    std::fs::remove_dir(from).map_err(|e| SpindleError::io(from, e))
+}
+
+fn to_json<T: Serialize>(v: &T) -> Result<String> {
+    serde_json::to_string_pretty(v).map_err(|e| SpindleError::Usage(e.to_string()))
+}
+
+fn write_folder(
+    dir: &Path,
+    cfg: &ScalingConfig,
+    out: &ScalingOutput,
+    started_utc: &str,
+) -> Result<()> {
+    let config = serde_json::to_value(cfg).unwrap_or_default();
+    let mut manifest = Manifest::start(&cfg.name, cfg.seed, config.clone());
+    manifest.started_utc = started_utc.to_string();
+    write_bytes(&dir.join("config.json"), to_json(&config)?.as_bytes())?;
+    write_bytes(&dir.join("summary.json"), to_json(&out.rows)?.as_bytes())?;
+    write_bytes(&dir.join("fits.json"), to_json(&out.fits)?.as_bytes())?;
+    write_bytes(&dir.join("runs.json"), to_json(&out.points)?.as_bytes())?;
+    // summary.csv: one row per (rule, N), mean and sd of every quantity.
+    let mut csv = String::from(
+        "scaling,neurons,afferent_per_sign,motor_per_sign,recurrent_decoder_norm,runs,fell_spiking_fraction,fell_rate_fraction",
+    );
+    for (k, _, _) in QUANTITIES {
+        let _ = write!(csv, ",{k}_mean,{k}_sd");
+    }
+    csv.push('\n');
+    for row in &out.rows {
+        let _ = write!(
+            csv,
+            "{},{},{},{},{},{},{},{}",
+            row.scaling,
+            row.neurons,
+            row.afferent_per_sign,
+            row.motor_per_sign,
+            row.recurrent_decoder_norm,
+            row.runs,
+            row.fell_spiking_fraction,
+            row.fell_rate_fraction
+        );
+        for (k, _, _) in QUANTITIES {
+            let _ = write!(csv, ",{},{}", row.mean[*k], row.sd[*k]);
+        }
+        csv.push('\n');
+    }
+    write_bytes(&dir.join("summary.csv"), csv.as_bytes())?;
+    let mut runs = String::from(
+        "scaling,neurons,seed_index,seed,fell_rate,fell_spiking,theta_rms_diff_deg,rmsd_deg_rate,\
+         rmsd_deg_spiking,xhat_error_norm,xhat_error_first,torque_rms_error_nm,rate_hz_afferent,\
+         rate_hz_recurrent,rate_hz_motor,spikes_total,cv_isi,wall_per_sim_s,wall_s_spiking,heap_peak_mb\n",
+    );
+    for p in &out.points {
+        let _ = writeln!(
+            runs,
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            p.scaling,
+            p.neurons,
+            p.seed_index,
+            p.seed,
+            p.fell_rate,
+            p.fell_spiking,
+            p.theta_rms_diff_deg,
+            p.rmsd_deg_rate,
+            p.rmsd_deg_spiking,
+            p.xhat_error_norm,
+            p.xhat_error_first,
+            p.torque_rms_error_nm,
+            p.rate_hz_afferent,
+            p.rate_hz_recurrent,
+            p.rate_hz_motor,
+            p.spikes_total,
+            p.cv_isi,
+            p.wall_per_sim_s,
+            p.wall_s_spiking,
+            p.heap_peak_mb
+        );
+    }
+    write_bytes(&dir.join("runs.csv"), runs.as_bytes())?;
+    // Arrays [rule, N] of the means, plus the grid.
+    let (nr, nn) = (cfg.rules.len(), cfg.neurons.len());
+    let neurons: Vec<f64> = cfg.neurons.iter().map(|&n| n as f64).collect();
+    write_npy(&dir.join("neurons.npy"), &[nn as u64], &neurons)?;
+    let mut arrays = vec![ArrayEntry {
+        file: "neurons.npy".into(),
+        dtype: "<f8",
+        shape: vec![nn as u64],
+        description: "recurrent sizes N of the grid".into(),
+    }];
+    for (key, label, _) in QUANTITIES {
+        let mut data = vec![f64::NAN; nr * nn];
+        for row in &out.rows {
+            if let Some(i) = cfg.neurons.iter().position(|&n| n as usize == row.neurons) {
+                data[row.rule * nn + i] = row.mean[*key];
+            }
+        }
+        let file = format!("{key}.npy");
+        write_npy(&dir.join(&file), &[nr as u64, nn as u64], &data)?;
+        arrays.push(ArrayEntry {
+            file,
+            dtype: "<f8",
+            shape: vec![nr as u64, nn as u64],
+            description: format!(
+                "{label}: mean over seeds, [rule, N] (rules in config order: {}); NaN where no run counts",
+                cfg.rules.iter().map(|r| r.label()).collect::<Vec<_>>().join(", ")
+            ),
+        });
+    }
+    manifest.arrays = arrays;
+    if !cfg.output.no_figures {
+        figure(dir, cfg, out)?;
+    }
+    manifest.finish(dir, out.wall_s)
+}
+
+fn figure(dir: &Path, cfg: &ScalingConfig, out: &ScalingOutput) -> Result<()> {
+    let panels_of: &[(&str, &[&str])] = &[
+        ("theta_rms_diff_deg", &["theta_rms_diff_deg"]),
+        ("xhat_error_norm", &["xhat_error_norm"]),
+        (
+            "rates",
+            &["rate_hz_recurrent", "rate_hz_afferent", "rate_hz_motor"],
+        ),
+        ("cv_isi", &["cv_isi"]),
+        ("wall_per_sim_s", &["wall_per_sim_s"]),
+        ("heap_peak_mb", &["heap_peak_mb"]),
+    ];
+    let mut panels = Vec::new();
+    for (title_key, keys) in panels_of {
+        let label = |k: &str| {
+            QUANTITIES
+                .iter()
+                .find(|(q, _, _)| *q == k)
+                .map(|(_, l, _)| *l)
+                .unwrap_or("")
+        };
+        let title = if *title_key == "rates" {
+            "spikes per neuron per second".to_string()
+        } else {
+            label(title_key).to_string()
+        };
+        let mut panel = Panel::new(
+            title,
+            "recurrent neurons N",
+            if *title_key == "rates" { "Hz" } else { "" },
+        );
+        panel.x_log = true;
+        panel.y_log = true;
+        panel.legend = Legend::UpperLeft;
+        for (r, rule) in cfg.rules.iter().enumerate() {
+            for (layer, key) in keys.iter().enumerate() {
+                let mut x = Vec::new();
+                let mut y = Vec::new();
+                let mut e = Vec::new();
+                for row in out.rows.iter().filter(|row| row.rule == r) {
+                    let (m, s) = (row.mean[*key], row.sd[*key]);
+                    if m.is_finite() && m > 0.0 {
+                        x.push(row.neurons as f64);
+                        y.push(m);
+                        // Error bars stay on the positive axis.
+                        e.push(if s.is_finite() { s.min(0.9 * m) } else { 0.0 });
+                    }
+                }
+                if x.is_empty() {
+                    continue;
+                }
+                let colour = r * keys.len() + layer;
+                let fit = out
+                    .fits
+                    .iter()
+                    .find(|f| f.rule == r && f.quantity == *key && f.slope.is_some());
+                let name = if keys.len() > 1 {
+                    format!("{} {}", rule.label(), key.trim_start_matches("rate_hz_"))
+                } else {
+                    rule.label().to_string()
+                };
+                let name = match fit {
+                    Some(f) => format!(
+                        "{name}: slope {:.2} ± {:.2}",
+                        f.slope.unwrap_or(f64::NAN),
+                        f.slope_ci95.unwrap_or(f64::NAN)
+                    ),
+                    None => name,
+                };
+                panel.series.push(
+                    Series::new(name, x, y)
+                        .style(Style::LinePoints)
+                        .color(colour)
+                        .y_err(e),
+                );
+                if let Some(f) = fit {
+                    let (a, b) = (f.neurons_min as f64, f.neurons_max as f64);
+                    let line = |n: f64| {
+                        10f64.powf(f.intercept_log10.unwrap_or(0.0))
+                            * n.powf(f.slope.unwrap_or(0.0))
+                    };
+                    panel.series.push(
+                        Series::new("", vec![a, b], vec![line(a), line(b)])
+                            .style(Style::Line)
+                            .color(colour),
+                    );
+                }
+            }
+        }
+        if panel.series.is_empty() {
+            panel.x_range = Some((1.0, 10.0));
+            panel.y_range = Some((1.0, 10.0));
+        }
+        panels.push(panel);
+    }
+    let fig = Figure {
+        panels,
+        columns: 3,
+        width_px: 1500,
+        height_px: 950,
+    };
+    save(&fig, &dir.join("scaling"))?;
+    Ok(())
+}
+
+/// The human-readable summary (also what the CLI prints).
+pub fn summary_text(cfg: &ScalingConfig, out: &ScalingOutput) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "{} — spiking vs rate controller against network size, σ = {:e}",
+        cfg.name, cfg.sigma
+    );
+    let _ = writeln!(
+        s,
+        "{:>10} {:>7} {:>5} {:>6} {:>11} {:>11} {:>9} {:>9} {:>9} {:>6} {:>11} {:>9}",
+        "rule",
+        "N",
+        "runs",
+        "fell",
+        "Δθ (deg)",
+        "x̂ err",
+        "rec Hz",
+        "aff Hz",
+        "mot Hz",
+        "CV",
+        "wall/sim s",
+        "heap MB"
+    );
+    for row in &out.rows {
+        let m = |k: &str| row.mean[k];
+        let _ = writeln!(
+            s,
+            "{:>10} {:>7} {:>5} {:>5.0}% {:>11.3e} {:>11.3e} {:>9.3} {:>9.3} {:>9.3} {:>6.2} {:>11.4} {:>9.2}",
+            row.scaling,
+            row.neurons,
+            row.runs,
+            100.0 * row.fell_spiking_fraction,
+            m("theta_rms_diff_deg"),
+            m("xhat_error_norm"),
+            m("rate_hz_recurrent"),
+            m("rate_hz_afferent"),
+            m("rate_hz_motor"),
+            m("cv_isi"),
+            m("wall_per_sim_s"),
+            m("heap_peak_mb")
+        );
+    }
+    let _ = writeln!(s);
+    let _ = writeln!(
+        s,
+        "log-log slopes against N (95 % CI, runs with N ≥ {}):",
+        cfg.fit_min_neurons
+    );
+    for f in &out.fits {
+        match (f.slope, f.slope_ci95) {
+            (Some(b), Some(ci)) => {
+                let _ = writeln!(
+                    s,
+                    "  {:>10} {:<20} {:>7.3} ± {:.3}  ({} runs, N {}..{})",
+                    f.scaling, f.quantity, b, ci, f.points, f.neurons_min, f.neurons_max
+                );
+            }
+            _ => {
+                let _ = writeln!(
+                    s,
+                    "  {:>10} {:<20} no fit: {}",
+                    f.scaling,
+                    f.quantity,
+                    f.note.clone().unwrap_or_default()
+                );
+            }
+        }
+    }
+    let _ = writeln!(
+        s,
+        "points computed now: {} of {}; wall {:.1} s",
+        out.computed,
+        out.points.len(),
+        out.wall_s
+    );
+    s
+}
