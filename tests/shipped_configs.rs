@@ -2,7 +2,7 @@
 //! disk are the ones embedded in the binary.
 
 use spindle::config::{ExperimentConfig, SHIPPED_EXPERIMENTS};
-use spindle::experiments::{balance, compare};
+use spindle::experiments::{balance, compare, scaling, silencing, study};
 use std::path::Path;
 
 #[test]
@@ -36,6 +36,17 @@ fn embedded_copies_match_the_files() {
 fn every_shipped_experiment_runs_shortened() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments");
     for (name, text) in SHIPPED_EXPERIMENTS {
+        match study::study_kind(text).as_deref() {
+            Some("scaling") => {
+                run_scaling_shortened(&dir.join(name));
+                continue;
+            }
+            Some(_) => {
+                run_silencing_shortened(&dir.join(name));
+                continue;
+            }
+            None => {}
+        }
         if compare::is_comparison_text(text) {
             run_comparison_shortened(&dir.join(name));
             continue;
@@ -76,4 +87,42 @@ fn run_comparison_shortened(path: &Path) {
         "{}: {r:?}",
         path.display()
     );
+}
+
+/// A scaling study at two small N, one seed, a few seconds: the rate reference stays upright
+/// and every point is there. (On the BDP the spiking controller may fall on this build.)
+fn run_scaling_shortened(path: &Path) {
+    let mut cfg = scaling::load_scaling(path).unwrap();
+    cfg.neurons = vec![10, 20];
+    cfg.seeds = vec![1];
+    cfg.rules.truncate(1);
+    cfg.sim.warmup_s = 0.5;
+    cfg.sim.duration_s = 1.5;
+    cfg.output.no_figures = true;
+    cfg.validate().unwrap();
+    let out = scaling::run_scaling(&cfg, None, &|_| {}).unwrap();
+    assert_eq!(out.points.len(), 2, "{}", path.display());
+    assert!(
+        out.points.iter().all(|p| !p.fell_rate),
+        "{}",
+        path.display()
+    );
+    assert_eq!(out.rows.len(), 2);
+}
+
+/// A silencing study at N = 50, 0 and 50 %, a few seconds: the 0 % run is upright.
+fn run_silencing_shortened(path: &Path) {
+    let mut cfg = silencing::load_silencing(path).unwrap();
+    cfg.neurons = 50;
+    cfg.seeds = 1;
+    cfg.fractions = vec![0.0, 0.5];
+    cfg.sim.warmup_s = 0.5;
+    cfg.sim.duration_s = 3.0;
+    cfg.at_s = 1.5;
+    cfg.output.no_figures = true;
+    cfg.validate().unwrap();
+    let out = silencing::run_silencing(&cfg, None, &|_| {}).unwrap();
+    assert_eq!(out.rows.len(), 2);
+    assert_eq!(out.rows[0].fell_fraction, 0.0, "{}", path.display());
+    assert!(out.rows[0].survivor_rate_before_hz > 0.0);
 }

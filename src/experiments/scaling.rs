@@ -19,7 +19,7 @@
 //! seed = 1
 //! neurons = [10, 100, 1000]
 //! seeds = [4, 4, 2]          # per N (or one value for every N)
-//! fit_min_neurons = 10       # fits use points with N ≥ this
+//! fit_ranges = [[10, 1000]]  # each [N_min, N_max] gets its own fits (default: all N)
 //! [[rules]]
 //! scaling = "inverse_n"      # or "fixed"
 //! recurrent_resolution = 10.0
@@ -72,9 +72,10 @@ pub struct ScalingConfig {
     pub neurons: Vec<i64>,
     /// Seeds per N: one value for all, or one per entry of `neurons`.
     pub seeds: Vec<i64>,
-    /// Log–log fits use the points with N ≥ this (default: all).
-    #[serde(default = "one")]
-    pub fit_min_neurons: i64,
+    /// N ranges [min, max] of the log–log fits: every rule and quantity is fitted once per
+    /// range (default: one range holding every N). Fits only; changing them reuses the points.
+    #[serde(default = "all_n")]
+    pub fit_ranges: Vec<[i64; 2]>,
     pub rules: Vec<RuleSection>,
     pub plant: PlantSection,
     pub control: ControlSection,
@@ -85,8 +86,8 @@ pub struct ScalingConfig {
     pub base: Option<ComparisonConfig>,
 }
 
-fn one() -> i64 {
-    1
+fn all_n() -> Vec<[i64; 2]> {
+    vec![[1, 1 << 28]]
 }
 
 /// One resolution rule.
@@ -209,12 +210,21 @@ impl ScalingConfig {
                 ));
             }
         }
-        if self.fit_min_neurons < 1 {
+        if self.fit_ranges.is_empty() {
             return Err(SpindleError::invalid(
-                "fit_min_neurons",
-                self.fit_min_neurons,
-                "must be ≥ 1",
+                "fit_ranges",
+                "[]",
+                "need at least one range",
             ));
+        }
+        for (i, [lo, hi]) in self.fit_ranges.iter().enumerate() {
+            if *lo < 1 || hi < lo {
+                return Err(SpindleError::invalid(
+                    format!("fit_ranges[{i}]"),
+                    format!("[{lo}, {hi}]"),
+                    "needs 1 ≤ N_min ≤ N_max",
+                ));
+            }
         }
         if self.rules.is_empty() {
             return Err(SpindleError::invalid(
@@ -269,6 +279,16 @@ impl ScalingConfig {
         Ok(())
     }
 
+    /// The balance-experiment view of the shared sections (plant file and network as
+    /// resolved at parse time; control and sim as they are now, so edits after parsing count).
+    pub fn experiment(&self) -> Result<crate::config::ExperimentConfig> {
+        let mut exp = self.base()?.experiment_config();
+        exp.control = self.control.clone();
+        exp.sim = self.sim.clone();
+        exp.validate()?;
+        Ok(exp)
+    }
+
     fn base(&self) -> Result<&ComparisonConfig> {
         self.base
             .as_ref()
@@ -312,8 +332,8 @@ impl ScalingConfig {
     /// Every point (rule, N index, seed index), rule major.
     pub fn points(&self) -> Vec<(usize, usize, usize)> {
         let mut v = Vec::new();
-        for r in 0..self.rules.len() {
-            let max = self.rules[r].max_neurons.unwrap_or(i64::MAX);
+        for (r, rule) in self.rules.iter().enumerate() {
+            let max = rule.max_neurons.unwrap_or(i64::MAX);
             for i in (0..self.neurons.len()).filter(|&i| self.neurons[i] <= max) {
                 for j in 0..self.seeds_at(i) {
                     v.push((r, i, j));
@@ -328,7 +348,7 @@ impl ScalingConfig {
         c.name = String::new();
         c.description = String::new();
         c.output = StudyOutput::default();
-        c.fit_min_neurons = 1;
+        c.fit_ranges = all_n();
         fingerprint(&c)
     }
 }
@@ -475,6 +495,9 @@ pub struct ScalingRow {
 /// A fit of one quantity against N under one rule.
 #[derive(Clone, Debug, Serialize)]
 pub struct ScalingFit {
+    /// Which of the config's `fit_ranges`, and the range itself.
+    pub range_index: usize,
+    pub range: [i64; 2],
     pub rule: usize,
     pub scaling: String,
     pub quantity: String,
@@ -550,44 +573,48 @@ fn summarise(cfg: &ScalingConfig, points: &[ScalingPoint]) -> Vec<ScalingRow> {
     rows
 }
 
-/// Fits every [`FITTED`] quantity against N per rule, on the individual runs with
-/// N ≥ `fit_min_neurons` (finite, positive values; error measures of upright runs only).
+/// Fits every [`FITTED`] quantity against N per rule and fit range, on the individual runs
+/// with N in the range (finite, positive values; error measures of upright runs only).
 pub fn fit_all(cfg: &ScalingConfig, points: &[ScalingPoint]) -> Vec<ScalingFit> {
     let mut fits = Vec::new();
-    for (r, rule) in cfg.rules.iter().enumerate() {
-        for key in FITTED {
-            let f = QUANTITIES
-                .iter()
-                .find(|(k, _, _)| k == key)
-                .map(|(_, _, f)| *f)
-                .unwrap_or(|_| f64::NAN);
-            let (x, y): (Vec<f64>, Vec<f64>) = points
-                .iter()
-                .filter(|p| p.rule == r && p.neurons as i64 >= cfg.fit_min_neurons)
-                .filter(|p| usable(p, key))
-                .map(|p| (p.neurons as f64, f(p)))
-                .filter(|(_, v)| v.is_finite() && *v > 0.0)
-                .unzip();
-            let nmin = x.iter().cloned().fold(f64::INFINITY, f64::min);
-            let nmax = x.iter().cloned().fold(0.0, f64::max);
-            let fit: Result<LogLogFit> = fit_loglog(&x, &y);
-            let (fit, note) = match fit {
-                Ok(f) => (Some(f), None),
-                Err(e) => (None, Some(e.to_string())),
-            };
-            fits.push(ScalingFit {
-                rule: r,
-                scaling: rule.label().to_string(),
-                quantity: key.to_string(),
-                slope: fit.map(|f| f.slope),
-                slope_ci95: fit.map(|f| f.slope_ci95),
-                slope_stderr: fit.map(|f| f.slope_stderr),
-                intercept_log10: fit.map(|f| f.intercept),
-                points: x.len(),
-                neurons_min: if x.is_empty() { 0 } else { nmin as usize },
-                neurons_max: nmax as usize,
-                note,
-            });
+    for (g, &[lo, hi]) in cfg.fit_ranges.iter().enumerate() {
+        for (r, rule) in cfg.rules.iter().enumerate() {
+            for key in FITTED {
+                let f = QUANTITIES
+                    .iter()
+                    .find(|(k, _, _)| k == key)
+                    .map(|(_, _, f)| *f)
+                    .unwrap_or(|_| f64::NAN);
+                let (x, y): (Vec<f64>, Vec<f64>) = points
+                    .iter()
+                    .filter(|p| p.rule == r && (lo..=hi).contains(&(p.neurons as i64)))
+                    .filter(|p| usable(p, key))
+                    .map(|p| (p.neurons as f64, f(p)))
+                    .filter(|(_, v)| v.is_finite() && *v > 0.0)
+                    .unzip();
+                let nmin = x.iter().cloned().fold(f64::INFINITY, f64::min);
+                let nmax = x.iter().cloned().fold(0.0, f64::max);
+                let fit: Result<LogLogFit> = fit_loglog(&x, &y);
+                let (fit, note) = match fit {
+                    Ok(f) => (Some(f), None),
+                    Err(e) => (None, Some(e.to_string())),
+                };
+                fits.push(ScalingFit {
+                    range_index: g,
+                    range: [lo, hi],
+                    rule: r,
+                    scaling: rule.label().to_string(),
+                    quantity: key.to_string(),
+                    slope: fit.map(|f| f.slope),
+                    slope_ci95: fit.map(|f| f.slope_ci95),
+                    slope_stderr: fit.map(|f| f.slope_stderr),
+                    intercept_log10: fit.map(|f| f.intercept),
+                    points: x.len(),
+                    neurons_min: if x.is_empty() { 0 } else { nmin as usize },
+                    neurons_max: nmax as usize,
+                    note,
+                });
+            }
         }
     }
     fits
@@ -602,8 +629,7 @@ pub fn run_scaling(
 ) -> Result<ScalingOutput> {
     let started = std::time::Instant::now();
     let started_utc = humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string();
-    let base = cfg.base()?;
-    let exp = base.experiment_config();
+    let exp = cfg.experiment()?;
     let setup = Setup::new(&exp)?;
     let design = setup.design(&exp, cfg.sigma)?;
     let store = match out {
@@ -851,10 +877,9 @@ fn figure(dir: &Path, cfg: &ScalingConfig, out: &ScalingOutput) -> Result<()> {
                     continue;
                 }
                 let colour = r * keys.len() + layer;
-                let fit = out
-                    .fits
-                    .iter()
-                    .find(|f| f.rule == r && f.quantity == *key && f.slope.is_some());
+                let fit = out.fits.iter().find(|f| {
+                    f.range_index == 0 && f.rule == r && f.quantity == *key && f.slope.is_some()
+                });
                 let name = if keys.len() > 1 {
                     format!("{} {}", rule.label(), key.trim_start_matches("rate_hz_"))
                 } else {
@@ -950,10 +975,12 @@ pub fn summary_text(cfg: &ScalingConfig, out: &ScalingOutput) -> String {
     let _ = writeln!(s);
     let _ = writeln!(
         s,
-        "log-log slopes against N (95 % CI, runs with N ≥ {}):",
-        cfg.fit_min_neurons
+        "log-log slopes against N (95 % CI over the individual runs):"
     );
     for f in &out.fits {
+        if f.rule == 0 && f.quantity == FITTED[0] {
+            let _ = writeln!(s, "  fit range N {}..{}:", f.range[0], f.range[1]);
+        }
         match (f.slope, f.slope_ci95) {
             (Some(b), Some(ci)) => {
                 let _ = writeln!(

@@ -173,6 +173,16 @@ impl SilencingConfig {
         self.spec_for(0)?.validate()
     }
 
+    /// The balance-experiment view of the shared sections (plant file and network as
+    /// resolved at parse time; control and sim as they are now, so edits after parsing count).
+    pub fn experiment(&self) -> Result<crate::config::ExperimentConfig> {
+        let mut exp = self.base()?.experiment_config();
+        exp.control = self.control.clone();
+        exp.sim = self.sim.clone();
+        exp.validate()?;
+        Ok(exp)
+    }
+
     fn base(&self) -> Result<&ComparisonConfig> {
         self.base
             .as_ref()
@@ -497,7 +507,7 @@ pub fn run_silencing(
 ) -> Result<SilencingOutput> {
     let started = std::time::Instant::now();
     let started_utc = humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string();
-    let exp = cfg.base()?.experiment_config();
+    let exp = cfg.experiment()?;
     let setup = Setup::new(&exp)?;
     let design = setup.design(&exp, cfg.sigma)?;
     let store = match out {
