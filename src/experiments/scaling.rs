@@ -858,7 +858,11 @@ fn figure(dir: &Path, cfg: &ScalingConfig, out: &ScalingOutput) -> Result<()> {
         );
         panel.x_log = true;
         panel.y_log = true;
-        panel.legend = Legend::UpperLeft;
+        panel.legend = if *title_key == "rates" {
+            Legend::LowerLeft
+        } else {
+            Legend::UpperLeft
+        };
         for (r, rule) in cfg.rules.iter().enumerate() {
             for (layer, key) in keys.iter().enumerate() {
                 let mut x = Vec::new();

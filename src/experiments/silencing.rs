@@ -733,6 +733,17 @@ fn figure(dir: &Path, cfg: &SilencingConfig, out: &SilencingOutput) -> Result<()
                 .y_err(e),
         );
     }
+    // Head room above the traces for the legend.
+    let top = out
+        .rows
+        .iter()
+        .map(|r| r.rmsd_after_deg_spiking + r.rmsd_after_deg_spiking_sd.max(0.0))
+        .chain(out.rows.iter().map(|r| r.rmsd_after_deg_rate))
+        .filter(|v| v.is_finite())
+        .fold(0.0, f64::max);
+    if top > 0.0 {
+        a.y_range = Some((0.0, 1.6 * top));
+    }
     a.legend = Legend::UpperLeft;
     let mut b = Panel::new(
         "surviving recurrent neurons' rate",
