@@ -557,7 +557,7 @@ pub fn run_silencing(
         .filter(|r| r.fell_fraction == 0.0)
         .filter(|r| first_fall_fraction.is_none_or(|f| r.fraction < f))
         .map(|r| r.fraction)
-        .last();
+        .next_back();
     let output = SilencingOutput {
         points,
         rows,
@@ -632,7 +632,8 @@ fn write_folder(
     }
     write_bytes(&dir.join("summary.csv"), csv.as_bytes())?;
     let fr: Vec<f64> = out.rows.iter().map(|r| r.fraction).collect();
-    let cols: [(&str, fn(&SilencingRow) -> f64, &str); 4] = [
+    type Column = (&'static str, fn(&SilencingRow) -> f64, &'static str);
+    let cols: [Column; 4] = [
         (
             "fell_fraction.npy",
             |r| r.fell_fraction,
