@@ -144,16 +144,27 @@ fn the_spiking_half_resumes_from_its_stored_points_with_an_identical_table() {
     assert_eq!(stored.len(), 1, "one spiking point (σ = 1e-9, seed 0)");
     // A rerun with the point present reads it; with it gone recomputes it: same bytes.
     balance::run(&cfg, Some(&dir), &|| {}).unwrap();
-    assert_eq!(std::fs::read(dir.join("summary_spiking.csv")).unwrap(), first);
+    assert_eq!(
+        std::fs::read(dir.join("summary_spiking.csv")).unwrap(),
+        first
+    );
     std::fs::remove_file(&stored[0]).unwrap();
     balance::run(&cfg, Some(&dir), &|| {}).unwrap();
-    assert_eq!(std::fs::read(dir.join("summary_spiking.csv")).unwrap(), first);
+    assert_eq!(
+        std::fs::read(dir.join("summary_spiking.csv")).unwrap(),
+        first
+    );
     // Selecting more points reuses the stored one; a different network refuses them.
     cfg.spiking.as_mut().unwrap().sigma_max = Some(1e-9);
     balance::run(&cfg, Some(&dir), &|| {}).unwrap();
-    assert_eq!(std::fs::read(dir.join("summary_spiking.csv")).unwrap(), first);
+    assert_eq!(
+        std::fs::read(dir.join("summary_spiking.csv")).unwrap(),
+        first
+    );
     cfg.spiking.as_mut().unwrap().neurons = Some(100);
-    let err = balance::run(&cfg, Some(&dir), &|| {}).unwrap_err().to_string();
+    let err = balance::run(&cfg, Some(&dir), &|| {})
+        .unwrap_err()
+        .to_string();
     assert!(err.contains("points_spiking"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }

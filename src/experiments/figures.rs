@@ -185,7 +185,8 @@ pub fn balance(dir: &Path, setup: &Setup, r: &BalanceReport) -> Result<()> {
         p.hlines
             .push((setup.target[0].to_degrees(), "target c".into()));
         let mut panels = vec![p];
-        if let (Some(sp), Some(s)) = (&r.spiking, r.spiking.as_ref().and_then(|s| s.example_sigma)) {
+        if let (Some(sp), Some(s)) = (&r.spiking, r.spiking.as_ref().and_then(|s| s.example_sigma))
+        {
             if let Some((rate, spiking)) = &sp.example_traces {
                 panels.push(same_noise_panel(setup, labels.angle, s, rate, spiking));
             }
@@ -205,7 +206,13 @@ pub fn balance(dir: &Path, setup: &Setup, r: &BalanceReport) -> Result<()> {
 }
 
 /// Rate and spiking traces on the same noise (seed 0).
-fn same_noise_panel(setup: &Setup, angle: &str, sigma: f64, rate: &[f64], spiking: &[f64]) -> Panel {
+fn same_noise_panel(
+    setup: &Setup,
+    angle: &str,
+    sigma: f64,
+    rate: &[f64],
+    spiking: &[f64],
+) -> Panel {
     let dt = setup.loop_spec.dt_s;
     let t = |n: usize| -> Vec<f64> {
         (0..n)
@@ -221,9 +228,8 @@ fn same_noise_panel(setup: &Setup, angle: &str, sigma: f64, rate: &[f64], spikin
     p.legend = Legend::UpperLeft;
     p.series
         .push(Series::new("rate (LQG)", t(rate.len()), deg(rate)));
-    p.series.push(
-        Series::new("spiking", t(spiking.len()), deg(spiking)).color(3),
-    );
+    p.series
+        .push(Series::new("spiking", t(spiking.len()), deg(spiking)).color(3));
     p
 }
 
