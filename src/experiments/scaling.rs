@@ -29,11 +29,11 @@
 //! [plant] / [control] / [sim]  # as in a comparison
 //! ```
 
-use super::balance::{finish_staging, staging_dir};
 use super::compare::{compare_point, ComparisonConfig};
 use super::mix_seed;
 use super::study::{
-    base_comparison, config_dir, fingerprint, peak_heap_growth, run_queue, PointFolder,
+    fingerprint, load_study, parse_study, peak_heap_growth, resolved, run_queue, start_manifest,
+    study_experiment, write_array, write_json, write_tally, Study, StudyRun,
 };
 use super::sweep::Setup;
 use crate::analysis::fit::{fit_loglog, LogLogFit};
@@ -42,8 +42,6 @@ use crate::config::{ControlSection, PlantSection, SimSection};
 use crate::error::{Result, SpindleError};
 use crate::export::atomic::write_bytes;
 use crate::export::figures::{save, Figure, Legend, Panel, Series, Style};
-use crate::export::manifest::{ArrayEntry, Manifest};
-use crate::export::npy::write_npy;
 use crate::network::spec::{NetworkSpec, Scaling};
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
@@ -133,43 +131,23 @@ impl RuleSection {
 
 /// Parses and validates scaling TOML; paths resolve against `base_dir`.
 pub fn parse_scaling(text: &str, origin: &str, base_dir: Option<&Path>) -> Result<ScalingConfig> {
-    let mut cfg: ScalingConfig = toml::from_str(text).map_err(|e| SpindleError::ConfigParse {
-        path: origin.to_string(),
-        message: e.to_string(),
-    })?;
-    if cfg.version != SCALING_VERSION {
-        return Err(SpindleError::invalid(
-            "version",
-            cfg.version,
-            format!("this build reads version {SCALING_VERSION}"),
-        ));
-    }
-    if cfg.study != "scaling" {
-        return Err(SpindleError::invalid(
-            "study",
-            &cfg.study,
-            "expected \"scaling\"",
-        ));
-    }
-    cfg.base = Some(base_comparison(
-        &cfg.name,
-        &cfg.network,
-        cfg.sigma,
-        cfg.seed,
-        &cfg.plant,
-        &cfg.control,
-        &cfg.sim,
-        origin,
-        base_dir,
-    )?);
-    cfg.validate()?;
-    Ok(cfg)
+    parse_study(text, origin, base_dir)
 }
 
 /// Reads a scaling config file.
 pub fn load_scaling(path: &Path) -> Result<ScalingConfig> {
-    let text = std::fs::read_to_string(path).map_err(|e| SpindleError::io(path, e))?;
-    parse_scaling(&text, &path.display().to_string(), Some(&config_dir(path)))
+    load_study(path)
+}
+
+impl Study for ScalingConfig {
+    const KIND: &'static str = "scaling";
+    const VERSION: u32 = SCALING_VERSION;
+    fn set_base(&mut self, base: ComparisonConfig) {
+        self.base = Some(base);
+    }
+    fn validate(&self) -> Result<()> {
+        ScalingConfig::validate(self)
+    }
 }
 
 impl ScalingConfig {
@@ -282,17 +260,11 @@ impl ScalingConfig {
     /// The balance-experiment view of the shared sections (plant file and network as
     /// resolved at parse time; control and sim as they are now, so edits after parsing count).
     pub fn experiment(&self) -> Result<crate::config::ExperimentConfig> {
-        let mut exp = self.base()?.experiment_config();
-        exp.control = self.control.clone();
-        exp.sim = self.sim.clone();
-        exp.validate()?;
-        Ok(exp)
+        study_experiment(self.base()?, &self.control, &self.sim)
     }
 
     fn base(&self) -> Result<&ComparisonConfig> {
-        self.base
-            .as_ref()
-            .ok_or_else(|| SpindleError::Usage("scaling config was not resolved".into()))
+        resolved(&self.base, "scaling")
     }
 
     /// Seeds at N index `i`.
@@ -627,15 +599,7 @@ pub fn run_scaling(
     out: Option<&Path>,
     progress: &(dyn Fn(&str) + Sync),
 ) -> Result<ScalingOutput> {
-    let started = std::time::Instant::now();
-    let started_utc = humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string();
-    let exp = cfg.experiment()?;
-    let setup = Setup::new(&exp)?;
-    let design = setup.design(&exp, cfg.sigma)?;
-    let store = match out {
-        Some(dir) => Some(PointFolder::open(dir, &cfg.fingerprint()?)?),
-        None => None,
-    };
+    let run = StudyRun::start(cfg.sigma, out, || cfg.experiment(), || cfg.fingerprint())?;
     let items = cfg.points();
     // Largest networks first: the longest runs must not start last.
     let mut order: Vec<usize> = (0..items.len()).collect();
@@ -654,18 +618,10 @@ pub fn run_scaling(
     let total = items.len();
     let points = run_queue(&items, &order, |&(r, i, j)| {
         let key = format!("r{r}_n{i:02}_s{j:03}");
-        if let Some(p) = store
-            .as_ref()
-            .map(|s| s.load::<ScalingPoint>(&key))
-            .transpose()?
-            .flatten()
-        {
+        let (p, fresh) = run.point(&key, || run_point(cfg, &run.setup, &run.design, (r, i, j)))?;
+        if !fresh {
             done.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
             return Ok(p);
-        }
-        let p = run_point(cfg, &setup, &design, (r, i, j))?;
-        if let Some(s) = &store {
-            s.save(&key, &p)?;
         }
         computed.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         let k = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
@@ -688,33 +644,12 @@ pub fn run_scaling(
         rows,
         fits,
         computed: computed.into_inner(),
-        wall_s: started.elapsed().as_secs_f64(),
+        wall_s: run.wall_s(),
     };
-    if let Some(dir) = out {
-        let tmp = staging_dir(&dir.join("result"))?;
-        let r = write_folder(&tmp, cfg, &output, &started_utc);
-        finish_staging(&tmp, &dir.join("result"), r)?;
-        // The tables and figures sit beside points/, the folder's stable part.
-        promote(&dir.join("result"), dir)?;
-    }
+    run.write_results(out, |tmp, started_utc| {
+        write_folder(tmp, cfg, &output, started_utc)
+    })?;
     Ok(output)
-}
-
-/// Moves every file of `from` into `to` (replacing older copies) and removes `from`.
-pub(crate) fn promote(from: &Path, to: &Path) -> Result<()> {
-    let entries = std::fs::read_dir(from).map_err(|e| SpindleError::io(from, e))?;
-    for entry in entries {
-        let path = entry.map_err(|e| SpindleError::io(from, e))?.path();
-        if let Some(name) = path.file_name() {
-            let target = to.join(name);
-            std::fs::rename(&path, &target).map_err(|e| SpindleError::io(&target, e))?;
-        }
-    }
-    std::fs::remove_dir(from).map_err(|e| SpindleError::io(from, e))
-}
-
-fn to_json<T: Serialize>(v: &T) -> Result<String> {
-    serde_json::to_string_pretty(v).map_err(|e| SpindleError::Usage(e.to_string()))
 }
 
 fn write_folder(
@@ -723,13 +658,10 @@ fn write_folder(
     out: &ScalingOutput,
     started_utc: &str,
 ) -> Result<()> {
-    let config = serde_json::to_value(cfg).unwrap_or_default();
-    let mut manifest = Manifest::start(&cfg.name, cfg.seed, config.clone());
-    manifest.started_utc = started_utc.to_string();
-    write_bytes(&dir.join("config.json"), to_json(&config)?.as_bytes())?;
-    write_bytes(&dir.join("summary.json"), to_json(&out.rows)?.as_bytes())?;
-    write_bytes(&dir.join("fits.json"), to_json(&out.fits)?.as_bytes())?;
-    write_bytes(&dir.join("runs.json"), to_json(&out.points)?.as_bytes())?;
+    let mut manifest = start_manifest(dir, cfg, &cfg.name, cfg.seed, started_utc)?;
+    write_json(dir, "summary.json", &out.rows)?;
+    write_json(dir, "fits.json", &out.fits)?;
+    write_json(dir, "runs.json", &out.points)?;
     // summary.csv: one row per (rule, N), mean and sd of every quantity.
     let mut csv = String::from(
         "scaling,neurons,afferent_per_sign,motor_per_sign,recurrent_decoder_norm,runs,fell_spiking_fraction,fell_rate_fraction",
@@ -792,13 +724,13 @@ fn write_folder(
     // Arrays [rule, N] of the means, plus the grid.
     let (nr, nn) = (cfg.rules.len(), cfg.neurons.len());
     let neurons: Vec<f64> = cfg.neurons.iter().map(|&n| n as f64).collect();
-    write_npy(&dir.join("neurons.npy"), &[nn as u64], &neurons)?;
-    let mut arrays = vec![ArrayEntry {
-        file: "neurons.npy".into(),
-        dtype: "<f8",
-        shape: vec![nn as u64],
-        description: "recurrent sizes N of the grid".into(),
-    }];
+    let mut arrays = vec![write_array(
+        dir,
+        "neurons.npy".into(),
+        vec![nn as u64],
+        &neurons,
+        "recurrent sizes N of the grid".into(),
+    )?];
     for (key, label, _) in QUANTITIES {
         let mut data = vec![f64::NAN; nr * nn];
         for row in &out.rows {
@@ -806,17 +738,16 @@ fn write_folder(
                 data[row.rule * nn + i] = row.mean[*key];
             }
         }
-        let file = format!("{key}.npy");
-        write_npy(&dir.join(&file), &[nr as u64, nn as u64], &data)?;
-        arrays.push(ArrayEntry {
-            file,
-            dtype: "<f8",
-            shape: vec![nr as u64, nn as u64],
-            description: format!(
+        arrays.push(write_array(
+            dir,
+            format!("{key}.npy"),
+            vec![nr as u64, nn as u64],
+            &data,
+            format!(
                 "{label}: mean over seeds, [rule, N] (rules in config order: {}); NaN where no run counts",
                 cfg.rules.iter().map(|r| r.label()).collect::<Vec<_>>().join(", ")
             ),
-        });
+        )?);
     }
     manifest.arrays = arrays;
     if !cfg.output.no_figures {
@@ -1004,12 +935,6 @@ pub fn summary_text(cfg: &ScalingConfig, out: &ScalingOutput) -> String {
             }
         }
     }
-    let _ = writeln!(
-        s,
-        "points computed now: {} of {}; wall {:.1} s",
-        out.computed,
-        out.points.len(),
-        out.wall_s
-    );
+    write_tally(&mut s, out.computed, out.points.len(), out.wall_s);
     s
 }

@@ -23,11 +23,13 @@
 //! [plant] / [control] / [sim]   # as in a comparison
 //! ```
 
-use super::balance::{finish_staging, staging_dir};
 use super::compare::ComparisonConfig;
 use super::mix_seed;
-use super::scaling::{promote, StudyOutput};
-use super::study::{base_comparison, config_dir, fingerprint, run_queue, PointFolder};
+use super::scaling::StudyOutput;
+use super::study::{
+    fingerprint, load_study, parse_study, resolved, run_queue, start_manifest, study_experiment,
+    write_array, write_json, write_tally, Study, StudyRun,
+};
 use super::sweep::Setup;
 use crate::analysis::stats;
 use crate::config::{ControlSection, PlantSection, SimSection};
@@ -35,14 +37,14 @@ use crate::control::lqg::LqgDesign;
 use crate::error::{Result, SpindleError};
 use crate::export::atomic::write_bytes;
 use crate::export::figures::{save, Figure, Legend, Panel, Series, Style};
-use crate::export::manifest::{ArrayEntry, Manifest};
-use crate::export::npy::write_npy;
 use crate::network::compile::{compile_controller, LAYER_RECURRENT};
 use crate::network::controller::{SpikingController, SpikingOptions};
 use crate::network::spec::NetworkSpec;
 use crate::plants::Plant;
 use crate::record::TraceRecorder;
-use crate::sim::closed_loop::{run_closed_loop, Controller, NoiseSource, RateController};
+use crate::sim::closed_loop::{
+    run_closed_loop, Controller, LoopOutcome, NoiseSource, RateController,
+};
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 use std::path::Path;
@@ -87,43 +89,23 @@ pub fn parse_silencing(
     origin: &str,
     base_dir: Option<&Path>,
 ) -> Result<SilencingConfig> {
-    let mut cfg: SilencingConfig = toml::from_str(text).map_err(|e| SpindleError::ConfigParse {
-        path: origin.to_string(),
-        message: e.to_string(),
-    })?;
-    if cfg.version != SILENCING_VERSION {
-        return Err(SpindleError::invalid(
-            "version",
-            cfg.version,
-            format!("this build reads version {SILENCING_VERSION}"),
-        ));
-    }
-    if cfg.study != "silencing" {
-        return Err(SpindleError::invalid(
-            "study",
-            &cfg.study,
-            "expected \"silencing\"",
-        ));
-    }
-    cfg.base = Some(base_comparison(
-        &cfg.name,
-        &cfg.network,
-        cfg.sigma,
-        cfg.seed,
-        &cfg.plant,
-        &cfg.control,
-        &cfg.sim,
-        origin,
-        base_dir,
-    )?);
-    cfg.validate()?;
-    Ok(cfg)
+    parse_study(text, origin, base_dir)
 }
 
 /// Reads a silencing config file.
 pub fn load_silencing(path: &Path) -> Result<SilencingConfig> {
-    let text = std::fs::read_to_string(path).map_err(|e| SpindleError::io(path, e))?;
-    parse_silencing(&text, &path.display().to_string(), Some(&config_dir(path)))
+    load_study(path)
+}
+
+impl Study for SilencingConfig {
+    const KIND: &'static str = "silencing";
+    const VERSION: u32 = SILENCING_VERSION;
+    fn set_base(&mut self, base: ComparisonConfig) {
+        self.base = Some(base);
+    }
+    fn validate(&self) -> Result<()> {
+        SilencingConfig::validate(self)
+    }
 }
 
 impl SilencingConfig {
@@ -176,17 +158,11 @@ impl SilencingConfig {
     /// The balance-experiment view of the shared sections (plant file and network as
     /// resolved at parse time; control and sim as they are now, so edits after parsing count).
     pub fn experiment(&self) -> Result<crate::config::ExperimentConfig> {
-        let mut exp = self.base()?.experiment_config();
-        exp.control = self.control.clone();
-        exp.sim = self.sim.clone();
-        exp.validate()?;
-        Ok(exp)
+        study_experiment(self.base()?, &self.control, &self.sim)
     }
 
     fn base(&self) -> Result<&ComparisonConfig> {
-        self.base
-            .as_ref()
-            .ok_or_else(|| SpindleError::Usage("silencing config was not resolved".into()))
+        resolved(&self.base, "silencing")
     }
 
     /// The network of seed index `j`.
@@ -271,10 +247,14 @@ impl Controller for Probe {
     }
 }
 
-/// The rate reference's θ trace for seed index `j`.
-fn rate_trace(setup: &Setup, design: &LqgDesign, seed: u64) -> Result<(Vec<f64>, bool)> {
+/// One closed loop of `ctl` from the equilibrium on the noise of `seed`: its θ trace and outcome.
+fn balance_run(
+    setup: &Setup,
+    design: &LqgDesign,
+    ctl: &mut impl Controller,
+    seed: u64,
+) -> Result<(Vec<f64>, LoopOutcome)> {
     let x_bar = design.equilibrium(&setup.target)?;
-    let mut rate = RateController::new(design, &setup.target, &x_bar);
     let n = setup.lin.a.nrows();
     let mut rec = TraceRecorder::new(n, setup.plant.inputs(), setup.sensing.nrows());
     let mut noise = NoiseSource::new(&design.noise, seed);
@@ -282,13 +262,21 @@ fn rate_trace(setup: &Setup, design: &LqgDesign, seed: u64) -> Result<(Vec<f64>,
         &setup.plant,
         design,
         &setup.sensing,
-        &mut rate,
+        ctl,
         &mut noise,
         &setup.loop_spec,
         x_bar.as_slice(),
         &mut rec,
     )?;
-    Ok((rec.balance_angle, out.fell))
+    Ok((rec.balance_angle, out))
+}
+
+/// The rate reference's θ trace for seed index `j`.
+fn rate_trace(setup: &Setup, design: &LqgDesign, seed: u64) -> Result<(Vec<f64>, bool)> {
+    let x_bar = design.equilibrium(&setup.target)?;
+    let mut rate = RateController::new(design, &setup.target, &x_bar);
+    let (theta, out) = balance_run(setup, design, &mut rate, seed)?;
+    Ok((theta, out.fell))
 }
 
 /// Runs one silenced spiking closed loop (and its rate reference) and summarises it.
@@ -306,7 +294,6 @@ pub fn silencing_point(
     let spec = cfg.spec_for(seed_index)?;
     let net = compile_controller(design, ls.dt_s, &setup.target, &spec)?;
     let layout = net.layout;
-    let x_bar = design.equilibrium(&setup.target)?;
     let mut probe = Probe {
         ctl: SpikingController::new(
             net,
@@ -324,20 +311,7 @@ pub fn silencing_point(
         before: None,
         silenced: Vec::new(),
     };
-    let n = setup.lin.a.nrows();
-    let mut rec = TraceRecorder::new(n, setup.plant.inputs(), setup.sensing.nrows());
-    let mut noise = NoiseSource::new(&design.noise, seed);
-    let out = run_closed_loop(
-        &setup.plant,
-        design,
-        &setup.sensing,
-        &mut probe,
-        &mut noise,
-        ls,
-        x_bar.as_slice(),
-        &mut rec,
-    )?;
-    let theta = rec.balance_angle;
+    let (theta, out) = balance_run(setup, design, &mut probe, seed)?;
     let t_end = probe.ctl.t_s();
     let split = ((cfg.at_s - ls.warmup_s) / ls.dt_s).round() as usize;
     let after = |v: &[f64]| -> Vec<f64> { v.get(split..).map(<[f64]>::to_vec).unwrap_or_default() };
@@ -505,15 +479,7 @@ pub fn run_silencing(
     out: Option<&Path>,
     progress: &(dyn Fn(&str) + Sync),
 ) -> Result<SilencingOutput> {
-    let started = std::time::Instant::now();
-    let started_utc = humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string();
-    let exp = cfg.experiment()?;
-    let setup = Setup::new(&exp)?;
-    let design = setup.design(&exp, cfg.sigma)?;
-    let store = match out {
-        Some(dir) => Some(PointFolder::open(dir, &cfg.fingerprint()?)?),
-        None => None,
-    };
+    let run = StudyRun::start(cfg.sigma, out, || cfg.experiment(), || cfg.fingerprint())?;
     let items: Vec<(usize, usize)> = (0..cfg.fractions.len())
         .flat_map(|f| (0..cfg.seeds as usize).map(move |j| (f, j)))
         .collect();
@@ -522,17 +488,11 @@ pub fn run_silencing(
     let total = items.len();
     let points = run_queue(&items, &order, |&(f, j)| {
         let key = format!("f{f:02}_s{j:03}");
-        if let Some(p) = store
-            .as_ref()
-            .map(|s| s.load::<SilencingPoint>(&key))
-            .transpose()?
-            .flatten()
-        {
+        let (p, fresh) = run.point(&key, || {
+            silencing_point(cfg, &run.setup, &run.design, f, j).map(|(p, _)| p)
+        })?;
+        if !fresh {
             return Ok(p);
-        }
-        let (p, _) = silencing_point(cfg, &setup, &design, f, j)?;
-        if let Some(s) = &store {
-            s.save(&key, &p)?;
         }
         let k = computed.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
         progress(&format!(
@@ -564,19 +524,12 @@ pub fn run_silencing(
         largest_upright_fraction,
         first_fall_fraction,
         computed: computed.into_inner(),
-        wall_s: started.elapsed().as_secs_f64(),
+        wall_s: run.wall_s(),
     };
-    if let Some(dir) = out {
-        let tmp = staging_dir(&dir.join("result"))?;
-        let r = write_folder(&tmp, cfg, &output, &started_utc);
-        finish_staging(&tmp, &dir.join("result"), r)?;
-        promote(&dir.join("result"), dir)?;
-    }
+    run.write_results(out, |tmp, started_utc| {
+        write_folder(tmp, cfg, &output, started_utc)
+    })?;
     Ok(output)
-}
-
-fn to_json<T: Serialize>(v: &T) -> Result<String> {
-    serde_json::to_string_pretty(v).map_err(|e| SpindleError::Usage(e.to_string()))
 }
 
 fn write_folder(
@@ -585,12 +538,9 @@ fn write_folder(
     out: &SilencingOutput,
     started_utc: &str,
 ) -> Result<()> {
-    let config = serde_json::to_value(cfg).unwrap_or_default();
-    let mut manifest = Manifest::start(&cfg.name, cfg.seed, config.clone());
-    manifest.started_utc = started_utc.to_string();
-    write_bytes(&dir.join("config.json"), to_json(&config)?.as_bytes())?;
-    write_bytes(&dir.join("summary.json"), to_json(&out.rows)?.as_bytes())?;
-    write_bytes(&dir.join("runs.json"), to_json(&out.points)?.as_bytes())?;
+    let mut manifest = start_manifest(dir, cfg, &cfg.name, cfg.seed, started_utc)?;
+    write_json(dir, "summary.json", &out.rows)?;
+    write_json(dir, "runs.json", &out.points)?;
     let report = serde_json::json!({
         "experiment": cfg.name,
         "neurons": cfg.neurons,
@@ -600,7 +550,7 @@ fn write_folder(
         "first_fall_fraction": out.first_fall_fraction,
         "wall_s": out.wall_s,
     });
-    write_bytes(&dir.join("report.json"), to_json(&report)?.as_bytes())?;
+    write_json(dir, "report.json", &report)?;
     let mut csv = String::from(
         "fraction,runs,fell_fraction,fell_rate_fraction,rmsd_after_deg_spiking,rmsd_after_deg_spiking_sd,\
          rmsd_after_deg_rate,theta_diff_after_deg,theta_diff_after_deg_sd,survivor_rate_before_hz,\
@@ -655,22 +605,22 @@ fn write_folder(
             "surviving recurrent neurons' mean rate after silencing (Hz)",
         ),
     ];
-    write_npy(&dir.join("fractions.npy"), &[fr.len() as u64], &fr)?;
-    let mut arrays = vec![ArrayEntry {
-        file: "fractions.npy".into(),
-        dtype: "<f8",
-        shape: vec![fr.len() as u64],
-        description: "silenced fraction of the recurrent layer".into(),
-    }];
+    let mut arrays = vec![write_array(
+        dir,
+        "fractions.npy".into(),
+        vec![fr.len() as u64],
+        &fr,
+        "silenced fraction of the recurrent layer".into(),
+    )?];
     for (file, g, what) in cols {
         let v: Vec<f64> = out.rows.iter().map(g).collect();
-        write_npy(&dir.join(file), &[v.len() as u64], &v)?;
-        arrays.push(ArrayEntry {
-            file: file.into(),
-            dtype: "<f8",
-            shape: vec![v.len() as u64],
-            description: format!("{what}, per fraction (fractions.npy order)"),
-        });
+        arrays.push(write_array(
+            dir,
+            file.into(),
+            vec![v.len() as u64],
+            &v,
+            format!("{what}, per fraction (fractions.npy order)"),
+        )?);
     }
     manifest.arrays = arrays;
     if !cfg.output.no_figures {
@@ -848,12 +798,6 @@ pub fn summary_text(cfg: &SilencingConfig, out: &SilencingOutput) -> String {
     if let Some(f) = out.first_fall_fraction {
         let _ = writeln!(s, "first fraction with a fall: {:.0} %", 100.0 * f);
     }
-    let _ = writeln!(
-        s,
-        "points computed now: {} of {}; wall {:.1} s",
-        out.computed,
-        out.points.len(),
-        out.wall_s
-    );
+    write_tally(&mut s, out.computed, out.points.len(), out.wall_s);
     s
 }
