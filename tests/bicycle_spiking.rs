@@ -168,3 +168,19 @@ fn the_spiking_half_resumes_from_its_stored_points_with_an_identical_table() {
     assert!(err.contains("points_spiking"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn an_unknown_spiking_network_is_an_error_before_any_run() {
+    let mut cfg = config("bdp");
+    cfg.spiking.as_mut().unwrap().network = "no_such_net".into();
+    let dir = std::env::temp_dir().join(format!("spindle_bad_net_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let err = balance::run(&cfg, Some(&dir), &|| {})
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("no_such_net"), "{err}");
+    assert!(
+        !dir.join("points").exists(),
+        "the rate sweep ran before the error"
+    );
+}

@@ -78,6 +78,8 @@ pub fn run_sharded(
     let started = std::time::Instant::now();
     let started_utc = humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string();
     let setup = Setup::new(cfg)?;
+    // A bad `[spiking]` network is reported before the rate sweep spends any time.
+    super::spiking_half::spec_of(cfg)?;
     let sweep = run_sweep_stored(cfg, &setup, progress, out, shard)?;
     if !sweep.complete() {
         return Ok(None);
