@@ -1,7 +1,7 @@
 //! The figures of each experiment, built from its report with `export::figures`.
 
 use super::balance::BalanceReport;
-use super::sweep::Setup;
+use super::sweep::{Setup, SigmaRow};
 use crate::error::Result;
 use crate::export::figures::{save, Figure, Legend, Panel, Series, Style};
 use std::path::Path;
@@ -35,12 +35,6 @@ pub fn balance(dir: &Path, setup: &Setup, r: &BalanceReport) -> Result<()> {
             tolerance_line: false,
         }
     };
-    let upright: Vec<_> = r
-        .rows
-        .iter()
-        .filter(|row| row.rmsd_deg_mean.is_finite())
-        .collect();
-    let sig: Vec<f64> = upright.iter().map(|row| row.sigma).collect();
     let mut rmsd = Panel::new(
         format!(
             "A  RMSD of {} about its mean ({})",
@@ -53,31 +47,18 @@ pub fn balance(dir: &Path, setup: &Setup, r: &BalanceReport) -> Result<()> {
     rmsd.x_log = true;
     rmsd.y_log = true;
     rmsd.legend = Legend::UpperLeft;
-    rmsd.series.push(
-        Series::new(
-            "rate controller (LQG)",
-            sig.clone(),
-            upright.iter().map(|row| row.rmsd_deg_mean).collect(),
-        )
-        .style(Style::LinePoints)
-        .y_err(upright.iter().map(|row| row.rmsd_deg_sd).collect()),
-    );
+    let rmsd_of = |row: &SigmaRow| row.rmsd_deg_mean;
+    let sd_of = |row: &SigmaRow| row.rmsd_deg_sd;
+    rmsd.series.push(row_series(
+        "rate controller (LQG)",
+        &r.rows,
+        rmsd_of,
+        Some(sd_of),
+    ));
     if let Some(sp) = &r.spiking {
-        let up: Vec<_> = sp
-            .rows
-            .iter()
-            .filter(|row| row.rmsd_deg_mean.is_finite())
-            .collect();
-        rmsd.series.push(
-            Series::new(
-                format!("spiking, N = {}", sp.recurrent_neurons),
-                up.iter().map(|row| row.sigma).collect(),
-                up.iter().map(|row| row.rmsd_deg_mean).collect(),
-            )
-            .style(Style::LinePoints)
-            .color(3)
-            .y_err(up.iter().map(|row| row.rmsd_deg_sd).collect()),
-        );
+        let label = format!("spiking, N = {}", sp.recurrent_neurons);
+        rmsd.series
+            .push(row_series(&label, &sp.rows, rmsd_of, Some(sd_of)).color(3));
     }
     if labels.tolerance_line {
         rmsd.hlines
@@ -205,6 +186,26 @@ pub fn balance(dir: &Path, setup: &Setup, r: &BalanceReport) -> Result<()> {
     Ok(())
 }
 
+/// A per-σ series of `value` (with optional error bars) over the rows where it is finite.
+fn row_series(
+    label: &str,
+    rows: &[SigmaRow],
+    value: impl Fn(&SigmaRow) -> f64,
+    err: Option<fn(&SigmaRow) -> f64>,
+) -> Series {
+    let kept: Vec<&SigmaRow> = rows.iter().filter(|row| value(row).is_finite()).collect();
+    let series = Series::new(
+        label,
+        kept.iter().map(|row| row.sigma).collect(),
+        kept.iter().map(|row| value(row)).collect(),
+    )
+    .style(Style::LinePoints);
+    match err {
+        Some(e) => series.y_err(kept.iter().map(|row| e(row)).collect()),
+        None => series,
+    }
+}
+
 /// Rate and spiking traces on the same noise (seed 0).
 fn same_noise_panel(
     setup: &Setup,
@@ -243,39 +244,12 @@ fn steer_panel(r: &BalanceReport) -> Panel {
     );
     p.x_log = true;
     p.legend = Legend::UpperLeft;
-    let rows: Vec<_> = r
-        .rows
-        .iter()
-        .filter(|row| row.max_limit_joint_deg_mean.is_finite())
-        .collect();
-    p.series.push(
-        Series::new(
-            "max steering angle",
-            rows.iter().map(|row| row.sigma).collect(),
-            rows.iter()
-                .map(|row| row.max_limit_joint_deg_mean)
-                .collect(),
-        )
-        .style(Style::LinePoints)
-        .color(1),
-    );
+    let steer = |row: &SigmaRow| row.max_limit_joint_deg_mean;
+    p.series
+        .push(row_series("max steering angle", &r.rows, steer, None).color(1));
     if let Some(sp) = &r.spiking {
-        let rows: Vec<_> = sp
-            .rows
-            .iter()
-            .filter(|row| row.max_limit_joint_deg_mean.is_finite())
-            .collect();
-        p.series.push(
-            Series::new(
-                "max steering angle, spiking",
-                rows.iter().map(|row| row.sigma).collect(),
-                rows.iter()
-                    .map(|row| row.max_limit_joint_deg_mean)
-                    .collect(),
-            )
-            .style(Style::LinePoints)
-            .color(3),
-        );
+        p.series
+            .push(row_series("max steering angle, spiking", &sp.rows, steer, None).color(3));
     }
     p.hlines.push((
         r.limit_interval_rad.1.to_degrees(),
