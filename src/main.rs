@@ -567,10 +567,7 @@ fn synth(
             serde_json::to_string(&value).map_err(|e| SpindleError::Usage(e.to_string()))?
         );
     } else {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&value).map_err(|e| SpindleError::Usage(e.to_string()))?
-        );
+        println!("{}", spindle::export::pretty_json(&value)?);
     }
     Ok(())
 }

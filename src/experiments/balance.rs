@@ -10,6 +10,7 @@ use crate::error::{Result, SpindleError};
 use crate::export::atomic::{ensure_dir, write_bytes};
 use crate::export::manifest::{ArrayEntry, Manifest};
 use crate::export::npy::write_npy;
+use crate::export::pretty_json;
 use crate::plants::Plant;
 use serde::Serialize;
 use std::fmt::Write as _;
@@ -229,7 +230,7 @@ fn write_run_folder(
     if !cfg.output.no_figures {
         super::figures::balance(dir, setup, report)?;
     }
-    let text = serde_json::to_string_pretty(&config).unwrap_or_default();
+    let text = pretty_json(&config)?;
     write_bytes(&dir.join("config.json"), text.as_bytes())?;
     manifest.finish(dir, report.wall_s)
 }
@@ -272,13 +273,16 @@ fn fmt_opt(v: Option<f64>) -> String {
 }
 
 fn write_tables(dir: &Path, sweep: &SweepOutput, report: &BalanceReport) -> Result<()> {
-    write_bytes(&dir.join("summary.json"), pretty(&sweep.rows)?.as_bytes())?;
+    write_bytes(
+        &dir.join("summary.json"),
+        pretty_json(&sweep.rows)?.as_bytes(),
+    )?;
     write_bytes(&dir.join("summary.csv"), rows_csv(&sweep.rows).as_bytes())?;
     write_bytes(&dir.join("runs.csv"), runs_csv(&sweep.runs).as_bytes())?;
     if let Some(sp) = &report.spiking {
         write_bytes(
             &dir.join("summary_spiking.json"),
-            pretty(&sp.rows)?.as_bytes(),
+            pretty_json(&sp.rows)?.as_bytes(),
         )?;
         write_bytes(
             &dir.join("summary_spiking.csv"),
@@ -286,11 +290,7 @@ fn write_tables(dir: &Path, sweep: &SweepOutput, report: &BalanceReport) -> Resu
         )?;
         write_bytes(&dir.join("runs_spiking.csv"), runs_csv(&sp.runs).as_bytes())?;
     }
-    write_bytes(&dir.join("report.json"), pretty(report)?.as_bytes())
-}
-
-fn pretty<T: Serialize>(v: &T) -> Result<String> {
-    serde_json::to_string_pretty(v).map_err(|e| SpindleError::Usage(e.to_string()))
+    write_bytes(&dir.join("report.json"), pretty_json(report)?.as_bytes())
 }
 
 fn rows_csv(rows: &[SigmaRow]) -> String {

@@ -38,6 +38,7 @@ use crate::error::{Result, SpindleError};
 use crate::export::atomic::write_bytes;
 use crate::export::figures::{save, Figure, Legend, Panel, Series, Style};
 use crate::export::npy::write_npy;
+use crate::export::pretty_json;
 use crate::network::compile::{compile_controller, LAYER_NAMES};
 use crate::network::controller::{
     EngineStats, LayerSpikeStats, Silencing, SpikingController, SpikingOptions,
@@ -609,12 +610,11 @@ pub fn run_comparison(cfg: &ComparisonConfig, out: Option<&Path>) -> Result<Vec<
     Ok(results)
 }
 
-fn to_json<T: Serialize>(v: &T) -> Result<String> {
-    serde_json::to_string_pretty(v).map_err(|e| SpindleError::Usage(e.to_string()))
-}
-
 fn write_folder(dir: &Path, cfg: &ComparisonConfig, results: &[Comparison]) -> Result<()> {
-    write_bytes(&dir.join("comparison.json"), to_json(&results)?.as_bytes())?;
+    write_bytes(
+        &dir.join("comparison.json"),
+        pretty_json(&results)?.as_bytes(),
+    )?;
     let mut csv = String::from(
         "sigma,neurons,fell_rate,fell_spiking,rmsd_deg_rate,rmsd_deg_spiking,theta_rms_diff_deg,\
          xhat_rms_error_theta,xhat_rms_error_omega,torque_rms_error_nm,torque_max_nm_rate,\
@@ -644,8 +644,11 @@ fn write_folder(dir: &Path, cfg: &ComparisonConfig, results: &[Comparison]) -> R
         ));
     }
     write_bytes(&dir.join("comparison.csv"), csv.as_bytes())?;
-    write_bytes(&dir.join("config.json"), to_json(cfg)?.as_bytes())?;
-    write_bytes(&dir.join("network.json"), to_json(cfg.spec()?)?.as_bytes())?;
+    write_bytes(&dir.join("config.json"), pretty_json(cfg)?.as_bytes())?;
+    write_bytes(
+        &dir.join("network.json"),
+        pretty_json(cfg.spec()?)?.as_bytes(),
+    )?;
 
     // The raster of one run.
     let want_sigma = cfg.output.raster_sigma.unwrap_or_else(|| {
@@ -700,7 +703,7 @@ fn write_folder(dir: &Path, cfg: &ComparisonConfig, results: &[Comparison]) -> R
         },
         "layers": layers,
     });
-    write_bytes(&dir.join("raster.json"), to_json(&meta)?.as_bytes())?;
+    write_bytes(&dir.join("raster.json"), pretty_json(&meta)?.as_bytes())?;
     if !cfg.output.no_figures {
         raster_figure(dir, run, raster)?;
     }

@@ -277,8 +277,7 @@ fn promote(from: &Path, to: &Path) -> Result<()> {
 
 /// Writes `v` as pretty JSON to `dir/file`.
 pub fn write_json<T: Serialize>(dir: &Path, file: &str, v: &T) -> Result<()> {
-    let text = serde_json::to_string_pretty(v).map_err(|e| SpindleError::Usage(e.to_string()))?;
-    write_bytes(&dir.join(file), text.as_bytes())
+    write_bytes(&dir.join(file), crate::export::pretty_json(v)?.as_bytes())
 }
 
 /// Writes `config.json` and returns the run's manifest, started at `started_utc`.

@@ -5,3 +5,10 @@ pub mod atomic;
 pub mod figures;
 pub mod manifest;
 pub mod npy;
+
+use crate::error::{Result, SpindleError};
+
+/// Pretty JSON of any serialisable value; a failure (non-string map keys) is a usage error.
+pub fn pretty_json<T: serde::Serialize + ?Sized>(v: &T) -> Result<String> {
+    serde_json::to_string_pretty(v).map_err(|e| SpindleError::Usage(e.to_string()))
+}
