@@ -434,3 +434,96 @@ fn high_dimensional_multi_population_network_with_held_inputs() {
         );
     }
 }
+
+/// Fine pools (many neurons on one readout direction, equal thresholds) beside two coarser
+/// spread populations, driven by strong held inputs: a coarse spike pushes a pool's
+/// neurons over threshold by the dozen, so instants fire long cascades where the
+/// tree must pick the largest voltage excess (not the largest scaled margin) across norms,
+/// ties to the lowest index, and pools list many candidates at once (their own, larger
+/// candidate limit). Tree and scan must give the same spikes (measured: 469/76/26 spikes,
+/// cascades of up to 80 at one instant).
+#[test]
+fn pools_and_unequal_norms_in_cascades_tree_equals_scan() {
+    // Decoder norms above 1, so that bounds on scaled margins would not bound excesses.
+    let (dim, per_pool, scale) = (4, 40, 100.0);
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let mut f = DMatrix::from_fn(dim, dim, |_, _| rng.gen_range(-2.0..2.0));
+    f = &f - f.transpose();
+    for k in 0..dim {
+        f[(k, k)] -= 2.0;
+    }
+    let mut cols: Vec<(u8, f64, Vec<f64>)> = Vec::new();
+    for axis in 0..2 {
+        for sign in [1.0, -1.0] {
+            for _ in 0..per_pool {
+                let mut v = vec![0.0; dim];
+                v[axis] = sign;
+                cols.push((0, 0.03 * scale, v));
+            }
+        }
+    }
+    for (pop, norm, count) in [(1u8, 0.08 * scale, 150), (2u8, 0.15 * scale, 50)] {
+        for _ in 0..count {
+            // The fine population leaves the last axis to the coarse one.
+            let span = if pop == 1 { dim - 1 } else { dim };
+            let v: Vec<f64> = (0..dim)
+                .map(|k| {
+                    if k < span {
+                        rng.gen_range(-1.0..1.0)
+                    } else {
+                        0.0
+                    }
+                })
+                .collect();
+            let len = v.iter().map(|x| x * x).sum::<f64>().sqrt();
+            cols.push((pop, norm, v.iter().map(|x| x / len).collect()));
+        }
+    }
+    let n = cols.len();
+    let readout = DMatrix::from_fn(dim, n, |k, i| cols[i].1 * cols[i].2[k]);
+    let thr: Vec<f64> = cols.iter().map(|c| 0.5 * c.1 * c.1).collect();
+    let pop_of: Vec<u8> = cols.iter().map(|c| c.0).collect();
+    let pops = vec![
+        Population::new("pools", 20.0, 0.01 * 0.0009 * scale * scale),
+        Population::new("fine", 20.0, 0.01 * 0.0064 * scale * scale),
+        Population {
+            refractory_s: 1e-3,
+            ..Population::new("coarse", 20.0, 0.01 * 0.0225 * scale * scale)
+        },
+    ];
+    let net = LatentNetwork::new(f, readout.clone(), -readout, thr, pop_of, pops).unwrap();
+    let inputs: Vec<DVector<f64>> = (0..20)
+        .map(|_| DVector::from_fn(dim, |_, _| scale * rng.gen_range(-40.0..40.0)))
+        .collect();
+    let mut runs = Vec::new();
+    for search in [CandidateSearch::Scan, CandidateSearch::Tree] {
+        let opts = EventOptions {
+            search,
+            ..EventOptions::default()
+        };
+        let mut sim = EventSim::new(net.clone(), DVector::zeros(dim), opts).unwrap();
+        let mut rec = SpikeRecorder::new();
+        for (k, b) in inputs.iter().enumerate() {
+            sim.set_input(b.clone()).unwrap();
+            sim.advance(0.01 * (k + 1) as f64, Some(&mut rec)).unwrap();
+        }
+        println!("{search:?}: {:?}", sim.stats());
+        runs.push(rec);
+    }
+    let (a, b) = (&runs[0], &runs[1]);
+    assert!(
+        a.counts().len() == 3 && a.counts().iter().all(|&c| c > 20),
+        "{:?}",
+        a.counts()
+    );
+    assert_eq!(a.neurons(), b.neurons());
+    assert_eq!(a.times_s(), b.times_s());
+    let longest = a
+        .times_s()
+        .chunk_by(|x, y| x == y)
+        .map(|run| run.len())
+        .max()
+        .unwrap();
+    println!("counts {:?}, longest cascade {longest}", a.counts());
+    assert!(longest >= 10, "longest cascade {longest}");
+}

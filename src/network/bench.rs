@@ -80,6 +80,8 @@ pub struct BenchResult {
     pub substeps: u64,
     pub voltage_evals: u64,
     pub root_iters: u64,
+    /// Cone-tree nodes visited (event mode with the tree search; 0 otherwise).
+    pub tree_nodes: u64,
     pub search: Option<CandidateSearch>,
 }
 
@@ -200,56 +202,46 @@ pub fn run_scn_bench(spec: &BenchSpec) -> Result<BenchResult> {
     let mut xhat = Vec::with_capacity(samples);
     let mut rec = SpikeRecorder::counts_only();
 
-    let (wall_s, spikes, events, substeps, voltage_evals, root_iters, mode, dt_s, search) =
-        match spec.mode {
-            Mode::Event => {
-                let opts = EventOptions {
-                    search: spec.search,
-                    ..EventOptions::default()
-                };
-                let mut sim = EventSim::new(net.network, net.z0, opts)?;
-                let wall = sample_readout(&mut sim, net.b, samples, layout.k, &mut rec, &mut xhat)?;
-                let st = sim.stats();
-                (
-                    wall,
-                    st.spikes,
-                    st.instants,
-                    st.substeps,
-                    st.voltage_evals,
-                    st.root_iters,
-                    "event",
-                    None,
-                    Some(spec.search),
-                )
+    // (wall, counts, mode, dt, search); counts as in [`BenchResult`].
+    let (wall_s, c, mode, dt_s, search) = match spec.mode {
+        Mode::Event => {
+            let opts = EventOptions {
+                search: spec.search,
+                ..EventOptions::default()
+            };
+            let mut sim = EventSim::new(net.network, net.z0, opts)?;
+            let wall = sample_readout(&mut sim, net.b, samples, layout.k, &mut rec, &mut xhat)?;
+            let st = sim.stats();
+            let c = [
+                st.spikes,
+                st.instants,
+                st.substeps,
+                st.voltage_evals,
+                st.root_iters,
+                st.tree_nodes,
+            ];
+            (wall, c, "event", None, Some(spec.search))
+        }
+        Mode::Clocked { dt_s } => {
+            let ratio = SAMPLE_DT_S / dt_s;
+            if !(dt_s.is_finite() && dt_s > 0.0)
+                || (ratio - ratio.round()).abs() > 1e-6
+                || ratio.round() < 1.0
+            {
+                return Err(SpindleError::invalid(
+                    "dt_s",
+                    dt_s,
+                    format!("must divide the {SAMPLE_DT_S} s readout sample period"),
+                ));
             }
-            Mode::Clocked { dt_s } => {
-                let ratio = SAMPLE_DT_S / dt_s;
-                if !(dt_s.is_finite() && dt_s > 0.0)
-                    || (ratio - ratio.round()).abs() > 1e-6
-                    || ratio.round() < 1.0
-                {
-                    return Err(SpindleError::invalid(
-                        "dt_s",
-                        dt_s,
-                        format!("must divide the {SAMPLE_DT_S} s readout sample period"),
-                    ));
-                }
-                let mut sim = ClockedSim::new(net.network, net.z0, dt_s)?;
-                let wall = sample_readout(&mut sim, net.b, samples, layout.k, &mut rec, &mut xhat)?;
-                let st = sim.stats();
-                (
-                    wall,
-                    st.spikes,
-                    st.steps,
-                    st.steps,
-                    st.voltage_evals,
-                    0,
-                    "clocked",
-                    Some(dt_s),
-                    None,
-                )
-            }
-        };
+            let mut sim = ClockedSim::new(net.network, net.z0, dt_s)?;
+            let wall = sample_readout(&mut sim, net.b, samples, layout.k, &mut rec, &mut xhat)?;
+            let st = sim.stats();
+            let c = [st.spikes, st.steps, st.steps, st.voltage_evals, 0, 0];
+            (wall, c, "clocked", Some(dt_s), None)
+        }
+    };
+    let [spikes, events, substeps, voltage_evals, root_iters, tree_nodes] = c;
 
     let x = exact_target(samples, SAMPLE_DT_S);
     let rel = rel_rmse(&xhat, &x, SAMPLE_DT_S, spec.duration_s / 10.0);
@@ -268,6 +260,7 @@ pub fn run_scn_bench(spec: &BenchSpec) -> Result<BenchResult> {
         substeps,
         voltage_evals,
         root_iters,
+        tree_nodes,
         search,
     })
 }

@@ -143,11 +143,7 @@ impl SpikingController {
                 net.z0.clone(),
                 EventOptions {
                     time_tol_s,
-                    // A pool's neurons share one readout direction, so many of them can be
-                    // candidates at once: resolve such lists by second-order advancement
-                    // rather than by bisection (with equal thresholds this was ~10× faster).
-                    max_list_candidates: 24
-                        .max(4 * net.layout.aff_per_sign.max(net.layout.mot_per_sign) + 64),
+                    // Pools get their larger candidate lists from the engine's own rule.
                     ..EventOptions::default()
                 },
             )?)),

@@ -69,8 +69,11 @@ pub struct EventOptions {
     pub search: CandidateSearch,
     /// Error out if more spikes than this happen at one instant (runaway); 0 = 16·N + 1024.
     pub max_spikes_per_instant: usize,
-    /// Most candidates resolved by second-order advancement; a substep with more is first
-    /// shortened, then bisected (0 = always bisect, for testing that path).
+    /// Most candidates per population resolved by second-order advancement; a substep with
+    /// more in some population is first shortened, then bisected (0 = always bisect, for
+    /// testing that path). A population whose neurons share readout directions (pools) may
+    /// list up to 4× its largest such group + 64: those can all be near threshold at once,
+    /// and the tree cannot tell them apart.
     pub max_list_candidates: usize,
 }
 
@@ -145,6 +148,8 @@ struct Node {
 /// far the directions stick out of the computed span.
 #[derive(Debug, Clone)]
 struct ReadoutTree {
+    /// Index of the population.
+    population: usize,
     d: usize,
     /// Dimension d_p of the population's span.
     dp: usize,
@@ -164,14 +169,17 @@ struct ReadoutTree {
     coef: Vec<f64>,
     trace: Vec<f64>,
     leaf_of: Vec<u32>,
+    /// Smallest and largest readout norm ‖Uᵀa_i‖ of the population (excess = norm × margin).
+    norm_range: (f64, f64),
 }
 
-/// A candidate query: upper scaled margins ≥ `lower`, traces at `t_rho`, stop past `limit`.
+/// A candidate query: upper scaled margins ≥ `lower`, traces at `t_rho`, stop once some
+/// population has more than `limits[population]`.
 #[derive(Debug, Clone, Copy)]
-struct Collect {
+struct Collect<'a> {
     lower: f64,
     t_rho: f64,
-    limit: usize,
+    limits: &'a [usize],
 }
 
 /// z̃ as one tree's node bounds see it: Pᵀz̃ and its norm, the full norm for the allowance.
@@ -316,6 +324,7 @@ impl Forest {
                 }
             }
             let mut t = ReadoutTree {
+                population: p,
                 d,
                 dp,
                 proj,
@@ -330,6 +339,10 @@ impl Forest {
                 coef: Vec::new(),
                 trace: vec![0.0; ids.len()],
                 leaf_of: vec![0; ids.len()],
+                norm_range: ids.iter().fold((f64::INFINITY, 0.0), |(lo, hi), &i| {
+                    let nr = net.readout_norms()[i as usize];
+                    (lo.min(nr), hi.max(nr))
+                }),
             };
             let len = ids.len();
             t.split(&cone_dirs, &th, &mut ids, 0, len, NONE);
@@ -384,62 +397,9 @@ impl Forest {
         }
     }
 
-    /// Every neuron whose upper scaled margin (traces at `t_rho`) is ≥ `lower`, appended to
-    /// `out`; stops early (returning false) once `out` holds more than `limit`.
-    fn collect(
-        &mut self,
-        zt: &[f64],
-        q: Collect,
-        out: &mut Vec<u32>,
-        stats: &mut EventStats,
-        eligible: impl Fn(usize) -> bool,
-    ) -> bool {
-        let Collect {
-            lower,
-            t_rho,
-            limit,
-        } = q;
-        let znorm = zt.iter().map(|v| v * v).sum::<f64>().sqrt();
-        let Forest {
-            trees, stack, near, ..
-        } = self;
-        for tree in trees.iter() {
-            let decay = (-tree.lambda * (t_rho - tree.t_base)).exp();
-            near.fill(tree, zt, znorm);
-            stack.clear();
-            stack.push((0, 0.0));
-            while let Some((k, _)) = stack.pop() {
-                let k = k as usize;
-                stats.tree_nodes += 1;
-                if tree.node_bound(k, near, decay) < lower {
-                    continue;
-                }
-                let nd = &tree.nodes[k];
-                if nd.left == NONE {
-                    for pos in nd.lo as usize..nd.hi as usize {
-                        if tree.leaf_score(pos, zt, decay) >= lower
-                            && eligible(tree.ids[pos] as usize)
-                        {
-                            out.push(tree.ids[pos]);
-                        }
-                    }
-                    if out.len() > limit {
-                        return false;
-                    }
-                } else {
-                    stack.push((nd.left, 0.0));
-                    stack.push((nd.right, 0.0));
-                }
-            }
-        }
-        true
-    }
-
     /// The candidates of a substep in one pass: every neuron whose upper scaled margin is
     /// ≥ `lower` at `zt` or at `zt_far` (traces at `t_rho`), appended once to `out`. Returns
-    /// false as soon as more than `limit` neurons pass at either end on its own; that is
-    /// exactly when two separate [`Forest::collect`] passes (the near end, then the far end
-    /// with the limit raised by the near count) would have stopped early.
+    /// false as soon as more than its population's limit pass at either end on its own.
     fn collect_pair(
         &mut self,
         zt: &[f64],
@@ -452,11 +412,10 @@ impl Forest {
         let Collect {
             lower,
             t_rho,
-            limit,
+            limits,
         } = q;
         let norm = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
         let (zn, zfn) = (norm(zt), norm(zt_far));
-        let (mut n_near, mut n_far) = (0usize, 0usize);
         let Forest {
             trees,
             stack,
@@ -465,6 +424,8 @@ impl Forest {
             ..
         } = self;
         for tree in trees.iter() {
+            let limit = limits[tree.population];
+            let (mut n_near, mut n_far) = (0usize, 0usize);
             let decay = (-tree.lambda * (t_rho - tree.t_base)).exp();
             near.fill(tree, zt, zn);
             far.fill(tree, zt_far, zfn);
@@ -500,27 +461,36 @@ impl Forest {
         true
     }
 
-    /// max over eligible i of `exact(i)` (a scaled margin with traces at `t_rho`), by
-    /// best-first branch and bound; −∞ if nothing is eligible.
+    /// max over eligible i of `exact(i)` by best-first branch and bound, where `exact(i)` is
+    /// neuron i's scaled margin (traces at `t_rho`) times its readout norm when `by_excess`
+    /// (the voltage excess V_i − T_i), the margin itself otherwise. Only values ≥ `floor`
+    /// matter: the result is max(floor, the largest value), −∞ floor for a plain maximum.
     fn max_exact(
         &mut self,
         zt: &[f64],
-        t_rho: f64,
+        q: MaxQuery,
         stats: &mut EventStats,
         mut exact: impl FnMut(usize) -> Option<f64>,
     ) -> f64 {
         let znorm = zt.iter().map(|v| v * v).sum::<f64>().sqrt();
-        let mut best = f64::NEG_INFINITY;
+        let mut best = q.floor;
         let Forest {
             trees, stack, near, ..
         } = self;
         for tree in trees.iter() {
-            let decay = (-tree.lambda * (t_rho - tree.t_base)).exp();
+            let decay = (-tree.lambda * (q.t_rho - tree.t_base)).exp();
+            // Upper bound of norm × m over the population, given an upper bound of m.
+            let (w_lo, w_hi) = if q.by_excess {
+                tree.norm_range
+            } else {
+                (1.0, 1.0)
+            };
+            let weigh = |m: f64| if m >= 0.0 { w_hi * m } else { w_lo * m };
             near.fill(tree, zt, znorm);
             stack.clear();
-            stack.push((0, tree.node_bound(0, near, decay)));
+            stack.push((0, weigh(tree.node_bound(0, near, decay))));
             // A node's bound is computed once, when it is pushed, and compared with the best
-            // margin known when it is popped.
+            // value known when it is popped.
             while let Some((k, bound)) = stack.pop() {
                 let k = k as usize;
                 stats.tree_nodes += 1;
@@ -533,7 +503,7 @@ impl Forest {
                     for pos in nd.lo as usize..nd.hi as usize {
                         // The leaf score equals the exact margin up to rounding; the
                         // 1e-12 keeps rounding from skipping the true maximum.
-                        if tree.leaf_score(pos, zt, decay) + 1e-12 * znorm < best {
+                        if weigh(tree.leaf_score(pos, zt, decay) + 1e-12 * znorm) < best {
                             continue;
                         }
                         stats.voltage_evals += 1;
@@ -544,8 +514,8 @@ impl Forest {
                 } else {
                     let (l, r) = (nd.left, nd.right);
                     let (bl, br) = (
-                        tree.node_bound(l as usize, near, decay),
-                        tree.node_bound(r as usize, near, decay),
+                        weigh(tree.node_bound(l as usize, near, decay)),
+                        weigh(tree.node_bound(r as usize, near, decay)),
                     );
                     // Visit the more promising child first (pushed last); children that
                     // cannot beat the best are not pushed at all.
@@ -564,6 +534,25 @@ impl Forest {
             }
         }
         best
+    }
+}
+
+/// A [`Forest::max_exact`] query: traces at `t_rho`, values below `floor` are of no interest,
+/// and the value is the voltage excess rather than the scaled margin when `by_excess`.
+#[derive(Debug, Clone, Copy)]
+struct MaxQuery {
+    t_rho: f64,
+    floor: f64,
+    by_excess: bool,
+}
+
+impl MaxQuery {
+    fn margin(t_rho: f64) -> Self {
+        MaxQuery {
+            t_rho,
+            floor: f64::NEG_INFINITY,
+            by_excess: false,
+        }
     }
 }
 
@@ -735,6 +724,9 @@ pub struct EventSim {
     bufs: Vec<DVector<f64>>,
     cand: Vec<u32>,
     z_fire: DVector<f64>,
+    /// Most candidates listed per population (see [`EventOptions::max_list_candidates`]).
+    list_limits: Vec<usize>,
+    list_counts: Vec<usize>,
 }
 
 fn positive_time(field: &str, v: f64) -> Result<()> {
@@ -761,6 +753,33 @@ fn readout_dot(net: &LatentNetwork, i: usize, v: &DVector<f64>) -> f64 {
     } else {
         net.readout_proj().column(i).dot(v)
     }
+}
+
+/// Per population: `base`, or 4× the largest group of its neurons with one readout direction
+/// + 64 if that is more and such a group exists (pools).
+fn list_limits(net: &LatentNetwork, base: usize) -> Vec<usize> {
+    let d = net.readout_rank();
+    let ap = net.readout_proj().as_slice();
+    let dir = |i: u32| {
+        let i = i as usize;
+        let nr = net.readout_norms()[i];
+        ap[i * d..(i + 1) * d]
+            .iter()
+            .map(move |v| (v / nr).to_bits())
+    };
+    // Neurons ordered by population, then direction (bitwise): groups are runs.
+    let mut order: Vec<u32> = (0..net.neurons() as u32).collect();
+    let pop = |i: u32| net.population_of()[i as usize];
+    order.sort_unstable_by(|&a, &b| pop(a).cmp(&pop(b)).then_with(|| dir(a).cmp(dir(b))));
+    let mut largest = vec![0usize; net.populations().len()];
+    for run in order.chunk_by(|&a, &b| pop(a) == pop(b) && dir(a).eq(dir(b))) {
+        let p = pop(run[0]) as usize;
+        largest[p] = largest[p].max(run.len());
+    }
+    largest
+        .iter()
+        .map(|&m| if m > 1 { base.max(4 * m + 64) } else { base })
+        .collect()
 }
 
 /// Smallest τ > 0 with Cτ²/2 + slope·τ + m = 0 for m ≤ 0, C ≥ 0, in the cancellation-free
@@ -821,6 +840,8 @@ impl EventSim {
             bufs: (0..80).map(|_| DVector::zeros(d)).collect(),
             cand: Vec::new(),
             z_fire: DVector::zeros(d),
+            list_limits: list_limits(&net, opts.max_list_candidates),
+            list_counts: vec![0; net.populations().len()],
             net,
             state,
             prop,
@@ -961,37 +982,29 @@ impl EventSim {
         Ok(())
     }
 
+    /// The eligible neuron furthest above threshold (largest V_i − T_i ≥ 0, ties to the lowest
+    /// index, as the scan decides it), by best-first search: after a large kick many
+    /// neurons can be above threshold at once, and only the furthest matters.
     fn furthest_above_tree(&mut self) -> Option<(usize, f64)> {
-        let slack = 1e-12 * self.zt.norm();
-        self.cand.clear();
         let tree = self.tree.as_mut().expect("tree search has a tree");
-        let (net, state) = (&self.net, &self.state);
-        let q = Collect {
-            lower: -slack,
-            t_rho: state.t_s,
-            limit: usize::MAX,
-        };
-        tree.collect(
-            self.zt.as_slice(),
-            q,
-            &mut self.cand,
-            &mut self.stats,
-            |i| state.eligible(net, i, state.t_s),
-        );
-        let t = self.state.t_s;
+        let (net, state, zt) = (&self.net, &self.state, &self.zt);
+        let t = state.t_s;
         let mut best: Option<(usize, f64)> = None;
-        // Same rule as the scan: largest excess, ties to the lowest index.
-        for &c in &self.cand {
-            let i = c as usize;
-            if !self.state.eligible(&self.net, i, t) {
-                continue;
+        let q = MaxQuery {
+            t_rho: t,
+            floor: 0.0,
+            by_excess: true,
+        };
+        tree.max_exact(zt.as_slice(), q, &mut self.stats, |i| {
+            if !state.eligible(net, i, t) {
+                return None;
             }
-            self.stats.voltage_evals += 1;
-            let ex = self.state.voltage(&self.net, &self.zt, i) - self.net.thresholds()[i];
+            let ex = state.voltage(net, zt, i) - net.thresholds()[i];
             if ex >= 0.0 && best.is_none_or(|(bi, bx)| ex > bx || (ex == bx && i < bi)) {
                 best = Some((i, ex));
             }
-        }
+            Some(ex)
+        });
         best
     }
 
@@ -1166,16 +1179,21 @@ impl EventSim {
             CandidateSearch::Tree => {
                 let tree = self.tree.as_mut().expect("tree search has a tree");
                 let (net, state) = (&self.net, &self.state);
-                tree.max_exact(zt.as_slice(), t_rho, &mut self.stats, |i| {
-                    if !state.eligible(net, i, t) {
-                        return None;
-                    }
-                    let m = Self::scaled_margin(net, state, zt, i, t_rho);
-                    if m > best || (m == best && arg.is_some_and(|a| i < a)) {
-                        (best, arg) = (m, Some(i));
-                    }
-                    Some(m)
-                });
+                tree.max_exact(
+                    zt.as_slice(),
+                    MaxQuery::margin(t_rho),
+                    &mut self.stats,
+                    |i| {
+                        if !state.eligible(net, i, t) {
+                            return None;
+                        }
+                        let m = Self::scaled_margin(net, state, zt, i, t_rho);
+                        if m > best || (m == best && arg.is_some_and(|a| i < a)) {
+                            (best, arg) = (m, Some(i));
+                        }
+                        Some(m)
+                    },
+                );
             }
         }
         (best, arg)
@@ -1184,14 +1202,13 @@ impl EventSim {
     /// Candidates for [t, t+τ]: neuron i can only reach threshold there if
     /// max(m_i(z̃), m_i(z̃ + τUᵀw)) + Cτ²/2 ≥ 0, margins with traces at t+τ (each margin is
     /// linear in the extrapolated readout, so its maximum over the step is at an end). Sets
-    /// `cand` (sorted) and `many_candidates`.
+    /// `cand` and `many_candidates`.
     fn collect_candidates(&mut self, t: f64, tau: f64, curv: f64, slack: f64) {
         let lower = -(0.5 * curv * tau * tau + slack);
         self.zt_far.copy_from(&self.zt);
         self.zt_far.axpy(tau, &self.uw, 1.0);
         self.cand.clear();
         let t_rho = t + tau;
-        let mut complete = true;
         if let Some(tree) = self.tree.as_mut() {
             let (net, state) = (&self.net, &self.state);
             // Each end on its own may hold at most the limit, so that an early cut-off
@@ -1199,9 +1216,9 @@ impl EventSim {
             let q = Collect {
                 lower,
                 t_rho,
-                limit: self.opts.max_list_candidates,
+                limits: &self.list_limits,
             };
-            complete = tree.collect_pair(
+            let complete = tree.collect_pair(
                 self.zt.as_slice(),
                 self.zt_far.as_slice(),
                 q,
@@ -1209,8 +1226,14 @@ impl EventSim {
                 &mut self.stats,
                 |i| state.eligible(net, i, t),
             );
-            self.cand.sort_unstable();
-            self.cand.dedup();
+            // Each neuron is listed at most once, and every use of the list (a minimum, a
+            // maximum, an any) is independent of its order: no sort needed.
+            if !complete {
+                // Too many already: the list is not used (the tree answers instead).
+                self.cand.clear();
+                self.many_candidates = true;
+                return;
+            }
         } else {
             self.cand.extend(0..self.net.neurons() as u32);
         }
@@ -1226,7 +1249,12 @@ impl EventSim {
                     >= lower
             }
         });
-        self.many_candidates = !complete || self.cand.len() > self.opts.max_list_candidates;
+        let counts = &mut self.list_counts;
+        counts.iter_mut().for_each(|c| *c = 0);
+        for &c in &self.cand {
+            counts[net.population_of()[c as usize] as usize] += 1;
+        }
+        self.many_candidates = counts.iter().zip(&self.list_limits).any(|(c, l)| c > l);
     }
 
     /// Largest scaled margin among the candidates for z̃ = `zt`, traces taken at `t_rho` (the
@@ -1246,11 +1274,16 @@ impl EventSim {
             let t0 = self.t_step_s;
             let tree = self.tree.as_mut().expect("checked above");
             let (net, state, zt) = (&self.net, &self.state, &self.zt);
-            tree.max_exact(zt.as_slice(), t_rho, &mut self.stats, |i| {
-                state
-                    .eligible(net, i, t0)
-                    .then(|| Self::scaled_margin(net, state, zt, i, t_rho))
-            })
+            tree.max_exact(
+                zt.as_slice(),
+                MaxQuery::margin(t_rho),
+                &mut self.stats,
+                |i| {
+                    state
+                        .eligible(net, i, t0)
+                        .then(|| Self::scaled_margin(net, state, zt, i, t_rho))
+                },
+            )
         }
     }
 
