@@ -21,6 +21,21 @@ fn shipped(name: &str) -> &'static str {
         .unwrap()
 }
 
+#[test]
+fn the_uncapped_rule_differs_from_the_capped_one_only_above_the_cap() {
+    let cfg = parse_scaling(shipped("scaling_cip.toml"), "test", None).unwrap();
+    let labels: Vec<&str> = cfg.rules.iter().map(|r| r.label()).collect();
+    assert_eq!(labels, ["fixed", "inverse_n", "inverse_n_all"]);
+    for (n, capped, all) in [(1000, 250, 250), (10000, 250, 2500)] {
+        let a = cfg.spec_for(1, n, 0).unwrap();
+        let b = cfg.spec_for(2, n, 0).unwrap();
+        assert_eq!(a.afferent.neurons_per_sign, capped);
+        assert_eq!(b.afferent.neurons_per_sign, all);
+        assert_eq!(b.motor.neurons_per_sign, all);
+        assert_eq!(a.recurrent_decoder_norm(), b.recurrent_decoder_norm());
+    }
+}
+
 fn short_scaling() -> spindle::experiments::scaling::ScalingConfig {
     let mut cfg = parse_scaling(shipped("scaling_cip.toml"), "test", None).unwrap();
     cfg.neurons = vec![25, 100, 400];
@@ -261,7 +276,15 @@ fn bad_study_configs_name_the_field() {
         ),
         (
             scaling.replace("max_neurons = 10000", "max_neurons = 0"),
-            "rules[1].max_neurons",
+            "rules[2].max_neurons",
+        ),
+        (
+            scaling.replace("name = \"inverse_n_all\"", "name = \"inverse_n\""),
+            "rules[2].name",
+        ),
+        (
+            scaling.replace("name = \"inverse_n_all\"", "name = \"all, pools\""),
+            "rules[2].name",
         ),
         (
             scaling.replace("pools_per_recurrent = 0.25", "pools_per_recurrent = -1.0"),

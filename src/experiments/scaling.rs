@@ -93,6 +93,10 @@ fn all_n() -> Vec<[i64; 2]> {
 #[serde(deny_unknown_fields)]
 pub struct RuleSection {
     pub scaling: Scaling,
+    /// Label in tables, fits and figures (default: `fixed` or `inverse_n`); needed when two
+    /// rules share a scaling.
+    #[serde(default)]
+    pub name: Option<String>,
     /// ‖Γ_i‖ (fixed) or ‖Γ_i‖·N (inverse_n), in units of the stationary spread of x̂.
     pub recurrent_resolution: f64,
     /// Afferent decoder (fixed) or decoder × units per sign (inverse_n).
@@ -120,12 +124,12 @@ pub struct StudyOutput {
 }
 
 impl RuleSection {
-    /// Short label (`fixed`, `inverse_n`).
-    pub fn label(&self) -> &'static str {
-        match self.scaling {
+    /// Short label: the rule's `name`, else `fixed` or `inverse_n`.
+    pub fn label(&self) -> &str {
+        self.name.as_deref().unwrap_or(match self.scaling {
             Scaling::Fixed => "fixed",
             Scaling::InverseN => "inverse_n",
-        }
+        })
     }
 }
 
@@ -212,6 +216,22 @@ impl ScalingConfig {
             ));
         }
         for (i, r) in self.rules.iter().enumerate() {
+            let label = r.label();
+            let plain = |c: char| c.is_ascii_alphanumeric() || c == '_' || c == '-';
+            if label.is_empty() || !label.chars().all(plain) {
+                return Err(SpindleError::invalid(
+                    format!("rules[{i}].name"),
+                    label,
+                    "must be non-empty letters, digits, '_' or '-'",
+                ));
+            }
+            if self.rules[..i].iter().any(|o| o.label() == label) {
+                return Err(SpindleError::invalid(
+                    format!("rules[{i}].name"),
+                    label,
+                    "another rule has this label: give each rule its own name",
+                ));
+            }
             for (name, v) in [
                 ("recurrent_resolution", r.recurrent_resolution),
                 ("afferent_resolution", r.afferent_resolution),
