@@ -28,8 +28,9 @@ static FONT_TTF: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
 /// Registered under plotters' generic family name, so the SVG names a font every viewer has.
 const FAMILY: &str = "sans-serif";
 
-/// Okabe & Ito (2008) colour-blind-safe palette, yellow last because it is faint on white.
-pub const PALETTE: [RGBColor; 8] = [
+/// Okabe & Ito (2008) colour-blind-safe palette, yellow last because it is faint on white, and
+/// a mid grey so that nine series (three layers of three rules) stay apart.
+pub const PALETTE: [RGBColor; 9] = [
     RGBColor(0, 114, 178),   // blue
     RGBColor(213, 94, 0),    // vermillion
     RGBColor(0, 158, 115),   // bluish green
@@ -38,6 +39,7 @@ pub const PALETTE: [RGBColor; 8] = [
     RGBColor(86, 180, 233),  // sky blue
     RGBColor(0, 0, 0),       // black
     RGBColor(240, 228, 66),  // yellow
+    RGBColor(140, 140, 140), // grey
 ];
 const MARKER_RED: RGBColor = RGBColor(200, 0, 0);
 const REF_GREY: RGBColor = RGBColor(80, 80, 80);
