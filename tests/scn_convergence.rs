@@ -16,6 +16,36 @@ struct Run {
 
 const SAMPLE_S: f64 = 1e-3;
 
+/// A random skew-symmetric matrix (entries of K − Kᵀ, K uniform in ±spread) minus damping·I.
+fn damped_rotation(rng: &mut ChaCha8Rng, dim: usize, spread: f64, damping: f64) -> DMatrix<f64> {
+    let k = DMatrix::from_fn(dim, dim, |_, _| rng.gen_range(-spread..spread));
+    &k - k.transpose() - DMatrix::identity(dim, dim) * damping
+}
+
+/// The spikes of `net` from z0 under inputs held for 10 ms each, with the scan, then the tree.
+fn scan_then_tree(
+    net: &LatentNetwork,
+    z0: &DVector<f64>,
+    inputs: &[DVector<f64>],
+) -> Vec<SpikeRecorder> {
+    let mut runs = Vec::new();
+    for search in [CandidateSearch::Scan, CandidateSearch::Tree] {
+        let opts = EventOptions {
+            search,
+            ..EventOptions::default()
+        };
+        let mut sim = EventSim::new(net.clone(), z0.clone(), opts).unwrap();
+        let mut rec = SpikeRecorder::new();
+        for (k, b) in inputs.iter().enumerate() {
+            sim.set_input(b.clone()).unwrap();
+            sim.advance(0.01 * (k + 1) as f64, Some(&mut rec)).unwrap();
+        }
+        println!("{search:?}: {:?}", sim.stats());
+        runs.push(rec);
+    }
+    runs
+}
+
 fn run_event(n: usize, seed: u64, t_s: f64, search: CandidateSearch) -> Run {
     let net = standard_network(n, seed).unwrap();
     let opts = EventOptions {
@@ -342,11 +372,7 @@ fn populations_with_own_parameters_agree_between_searches() {
 fn high_dimensional_multi_population_network_with_held_inputs() {
     let (dim, d, n) = (12, 6, 300);
     let mut rng = ChaCha8Rng::seed_from_u64(77);
-    let mut f = DMatrix::from_fn(dim, dim, |_, _| rng.gen_range(-3.0..3.0));
-    f = &f - f.transpose();
-    for k in 0..dim {
-        f[(k, k)] -= 5.0;
-    }
+    let f = damped_rotation(&mut rng, dim, 3.0, 5.0);
     let g = 0.05;
     let mut readout = DMatrix::zeros(dim, n);
     for i in 0..n {
@@ -382,21 +408,7 @@ fn high_dimensional_multi_population_network_with_held_inputs() {
         .collect();
     let z0 = DVector::zeros(dim);
 
-    let mut runs = Vec::new();
-    for search in [CandidateSearch::Scan, CandidateSearch::Tree] {
-        let opts = EventOptions {
-            search,
-            ..EventOptions::default()
-        };
-        let mut sim = EventSim::new(net.clone(), z0.clone(), opts).unwrap();
-        let mut rec = SpikeRecorder::new();
-        for (k, b) in inputs.iter().enumerate() {
-            sim.set_input(b.clone()).unwrap();
-            sim.advance(0.01 * (k + 1) as f64, Some(&mut rec)).unwrap();
-        }
-        println!("{search:?}: {:?}", sim.stats());
-        runs.push(rec);
-    }
+    let runs = scan_then_tree(&net, &z0, &inputs);
     let dt = 1e-6;
     let mut clk = ClockedSim::new(net.clone(), z0, dt).unwrap();
     let mut fine = SpikeRecorder::new();
@@ -447,11 +459,7 @@ fn pools_and_unequal_norms_in_cascades_tree_equals_scan() {
     // Decoder norms above 1, so that bounds on scaled margins would not bound excesses.
     let (dim, per_pool, scale) = (4, 40, 100.0);
     let mut rng = ChaCha8Rng::seed_from_u64(5);
-    let mut f = DMatrix::from_fn(dim, dim, |_, _| rng.gen_range(-2.0..2.0));
-    f = &f - f.transpose();
-    for k in 0..dim {
-        f[(k, k)] -= 2.0;
-    }
+    let f = damped_rotation(&mut rng, dim, 2.0, 2.0);
     let mut cols: Vec<(u8, f64, Vec<f64>)> = Vec::new();
     for axis in 0..2 {
         for sign in [1.0, -1.0] {
@@ -495,21 +503,7 @@ fn pools_and_unequal_norms_in_cascades_tree_equals_scan() {
     let inputs: Vec<DVector<f64>> = (0..20)
         .map(|_| DVector::from_fn(dim, |_, _| scale * rng.gen_range(-40.0..40.0)))
         .collect();
-    let mut runs = Vec::new();
-    for search in [CandidateSearch::Scan, CandidateSearch::Tree] {
-        let opts = EventOptions {
-            search,
-            ..EventOptions::default()
-        };
-        let mut sim = EventSim::new(net.clone(), DVector::zeros(dim), opts).unwrap();
-        let mut rec = SpikeRecorder::new();
-        for (k, b) in inputs.iter().enumerate() {
-            sim.set_input(b.clone()).unwrap();
-            sim.advance(0.01 * (k + 1) as f64, Some(&mut rec)).unwrap();
-        }
-        println!("{search:?}: {:?}", sim.stats());
-        runs.push(rec);
-    }
+    let runs = scan_then_tree(&net, &DVector::zeros(dim), &inputs);
     let (a, b) = (&runs[0], &runs[1]);
     assert!(
         a.counts().len() == 3 && a.counts().iter().all(|&c| c > 20),
