@@ -73,9 +73,31 @@ pub enum SpindleError {
         source: std::io::Error,
     },
 
+    /// A failure inside a computation, with the inputs that led to it (which config field
+    /// and value), so a user can find what to change.
+    #[error("{context}: {source}")]
+    Context {
+        context: String,
+        #[source]
+        source: Box<SpindleError>,
+    },
+
     /// Anything else that is a usage error (bad CLI combination, unknown plant name).
     #[error("{0}")]
     Usage(String),
+}
+
+/// Longest echo of a user's value in an error: enough to recognise it, never megabytes.
+const CLIP_CHARS: usize = 120;
+
+/// `text`, cut to [`CLIP_CHARS`] characters with a note of how much was left out.
+pub fn clip(text: &str) -> String {
+    let n = text.chars().count();
+    if n <= CLIP_CHARS {
+        return text.to_string();
+    }
+    let head: String = text.chars().take(CLIP_CHARS).collect();
+    format!("{head}… ({} more characters)", n - CLIP_CHARS)
 }
 
 /// Result alias used across the crate.
@@ -89,9 +111,17 @@ impl SpindleError {
         reason: impl Into<String>,
     ) -> Self {
         SpindleError::InvalidParameter {
-            field: field.into(),
-            value: value.to_string(),
+            field: clip(&field.into()),
+            value: clip(&value.to_string()),
             reason: reason.into(),
+        }
+    }
+
+    /// Wraps an error with the inputs it arose from.
+    pub fn context(self, context: impl Into<String>) -> Self {
+        SpindleError::Context {
+            context: context.into(),
+            source: Box::new(self),
         }
     }
 

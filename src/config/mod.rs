@@ -1,7 +1,12 @@
 //! Experiment and plant configuration files (TOML, `version = 1`), parsed strictly (unknown
 //! keys are errors) and validated before anything runs.
 
+pub mod files;
+
+pub use files::{check_name, is_plain_file_name, ConfigText, Files, Kind, Replay};
+
 use crate::error::{Result, SpindleError};
+use crate::network::spec::NetworkSpec;
 use crate::plants::cip::{Cip, CipParams};
 use crate::plants::{bdp, sdp, AnyPlant};
 use crate::sim::closed_loop::PlantModel;
@@ -78,6 +83,28 @@ pub struct ExperimentConfig {
     /// Optional: the spiking controller on the same noise as part of the rate sweep.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub spiking: Option<SpikingSection>,
+    /// The texts of the files the config referenced, by reference (filled on load).
+    #[serde(skip)]
+    pub recorded_files: std::collections::BTreeMap<String, String>,
+}
+
+/// JSON of a serialisable config part (configs hold finite numbers only).
+pub fn json_of<T: Serialize>(v: &T) -> Result<serde_json::Value> {
+    serde_json::to_value(v).map_err(|e| SpindleError::Usage(format!("cannot serialise config: {e}")))
+}
+
+/// The [`Replay`] of a typed config of `kind` with the files it read.
+pub fn replay_of<T: Serialize>(
+    kind: Kind,
+    cfg: &T,
+    files: &std::collections::BTreeMap<String, String>,
+) -> Result<Replay> {
+    Ok(Replay {
+        kind: kind.name().to_string(),
+        config: toml::to_string(cfg)
+            .map_err(|e| SpindleError::Usage(format!("cannot serialise config: {e}")))?,
+        files: files.clone(),
+    })
 }
 
 /// The spiking half of a balance sweep: at every `sigma_stride`-th σ of the grid (up to
@@ -98,6 +125,9 @@ pub struct SpikingSection {
     pub sigma_stride: u32,
     #[serde(default)]
     pub sigma_max: Option<f64>,
+    /// The resolved spec (filled when the config is loaded).
+    #[serde(skip)]
+    pub spec: Option<NetworkSpec>,
 }
 
 fn one() -> u32 {
@@ -117,7 +147,41 @@ pub struct PlantSection {
     /// it a lot, so both are reported).
     #[serde(default)]
     pub steer_saturation: Option<bool>,
+    /// The parameter file's text and a name for errors, read once when the config is
+    /// loaded (None: read `file` when needed, or use the shipped file).
+    #[serde(skip)]
+    pub resolved: Option<(String, String)>,
 }
+
+impl PlantSection {
+    /// Reads the referenced parameter file once through `files`.
+    pub fn resolve(&mut self, files: &Files) -> Result<()> {
+        if let Some(f) = &self.file {
+            self.resolved = Some(files.read("plant.file", &f.display().to_string())?);
+        }
+        Ok(())
+    }
+}
+
+/// Resolves a `network` reference: a `.toml` path (or any path with a `/`) is a file read
+/// through `files`; anything else names a shipped spec.
+pub fn resolve_network(field: &str, reference: &str, files: &Files) -> Result<NetworkSpec> {
+    if reference.ends_with(".toml") || reference.contains('/') {
+        let (text, origin) = files.read(field, reference)?;
+        NetworkSpec::parse(&text, &origin)
+    } else {
+        NetworkSpec::shipped(reference)
+    }
+}
+
+/// Most (σ, seed) points one sweep may hold.
+pub const MAX_POINTS: u64 = 1_000_000;
+/// Most samples of balance-angle trace a sweep may keep in memory (2 GiB of f64).
+pub const MAX_TRACE_VALUES: u64 = 1 << 28;
+/// Most seeds per σ.
+pub const MAX_SEEDS: u32 = 10_000;
+/// Most σ values per decade.
+pub const MAX_PER_DECADE: u32 = 1_000;
 
 /// LQG settings.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -195,38 +259,80 @@ pub struct OutputSection {
 }
 
 impl ExperimentConfig {
-    /// Parses TOML text; `origin` names the file in errors.
+    /// Parses TOML text (`kind`, if present, must be `sweep`); references resolve to the
+    /// shipped files only. `origin` names the text in errors.
     pub fn parse(text: &str, origin: &str) -> Result<Self> {
-        let cfg: ExperimentConfig =
-            toml::from_str(text).map_err(|e| SpindleError::ConfigParse {
-                path: origin.to_string(),
-                message: e.to_string(),
-            })?;
+        let mut table: toml::Table = toml::from_str(text).map_err(|e| files::parse_error(origin, e))?;
+        if let Some(k) = table.remove("kind") {
+            if k.as_str() != Some("sweep") {
+                return Err(SpindleError::invalid("kind", k, "expected \"sweep\""));
+            }
+        }
+        Self::from_table(table, origin, &Files::new(None))
+    }
+
+    /// Reads and parses a sweep config file (its references resolve against its folder).
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = ConfigText::read(path)?;
+        let (kind, table) = text.table()?;
+        if kind != Kind::Sweep {
+            return Err(SpindleError::invalid("kind", kind.name(), "expected \"sweep\""));
+        }
+        Self::from_table(table, &text.origin, &Files::new(text.base_dir.clone()))
+    }
+
+    /// The typed config of a parsed table (without `kind`), references resolved through
+    /// `files`, validated.
+    pub fn from_table(table: toml::Table, origin: &str, files: &Files) -> Result<Self> {
+        let mut cfg: ExperimentConfig = files::typed(table, origin)?;
         cfg.validate()?;
+        cfg.plant.resolve(files)?;
+        if let Some(sp) = cfg.spiking.as_mut() {
+            let mut spec = resolve_network("spiking.network", &sp.network, files)?;
+            if let Some(n) = sp.neurons {
+                spec.recurrent.neurons = n;
+                spec.validate()?;
+            }
+            sp.spec = Some(spec);
+        }
+        cfg.recorded_files = files.recorded();
         Ok(cfg)
     }
 
-    /// Reads and parses a file.
-    pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| SpindleError::io(path, e))?;
-        let mut cfg = Self::parse(&text, &path.display().to_string())?;
-        if let Some(file) = &cfg.plant.file {
-            if file.is_relative() {
-                let base = path.parent().unwrap_or(Path::new("."));
-                cfg.plant.file = Some(base.join(file));
-            }
+    /// What the points depend on: every section but the name, description and output
+    /// options, with the plant's parsed parameters and the spiking network's parsed spec in
+    /// place of their file references. The spiking half's selection (seeds, stride, σ limit)
+    /// is left out, so widening it reuses the points already run.
+    pub fn identity(&self) -> Result<serde_json::Value> {
+        let mut c = self.clone();
+        c.name.clear();
+        c.description.clear();
+        c.output = OutputSection::default();
+        c.plant.file = None;
+        let spec = c.spiking.as_mut().and_then(|sp| {
+            sp.seeds = 1;
+            sp.sigma_stride = 1;
+            sp.sigma_max = None;
+            sp.network.clear();
+            sp.neurons = None;
+            sp.spec.clone()
+        });
+        let mut v = json_of(&c)?;
+        v["plant"]["params"] = self.plant()?.params_json();
+        if let Some(spec) = spec {
+            v["spiking"]["network_spec"] = json_of(&spec)?;
         }
-        if let Some(sp) = cfg.spiking.as_mut() {
-            if sp.network.ends_with(".toml") && Path::new(&sp.network).is_relative() {
-                let base = path.parent().unwrap_or(Path::new("."));
-                sp.network = base.join(&sp.network).display().to_string();
-            }
-        }
-        Ok(cfg)
+        Ok(v)
+    }
+
+    /// What rebuilds this config in a merge.
+    pub fn replay(&self) -> Result<Replay> {
+        replay_of(Kind::Sweep, self, &self.recorded_files)
     }
 
     /// Checks ranges that serde cannot.
     pub fn validate(&self) -> Result<()> {
+        check_name(&self.name)?;
         if self.version != CONFIG_VERSION {
             return Err(SpindleError::invalid(
                 "version",
@@ -306,8 +412,39 @@ impl ExperimentConfig {
         if w.per_decade == 0 {
             return Err(SpindleError::invalid("sweep.per_decade", 0, "must be >= 1"));
         }
-        if w.seeds == 0 {
-            return Err(SpindleError::invalid("sweep.seeds", 0, "must be >= 1"));
+        if w.seeds == 0 || w.seeds > MAX_SEEDS {
+            return Err(SpindleError::invalid(
+                "sweep.seeds",
+                w.seeds,
+                format!("must lie in 1..={MAX_SEEDS}"),
+            ));
+        }
+        if w.per_decade > MAX_PER_DECADE {
+            return Err(SpindleError::invalid(
+                "sweep.per_decade",
+                w.per_decade,
+                format!("must lie in 1..={MAX_PER_DECADE}"),
+            ));
+        }
+        let decades = (w.sigma_max / w.sigma_min).log10();
+        let sigmas = (decades * w.per_decade as f64 + 1.0).floor();
+        let points = sigmas * w.seeds as f64;
+        if points > MAX_POINTS as f64 {
+            return Err(SpindleError::invalid(
+                "sweep",
+                format!("{sigmas} sigmas x {} seeds", w.seeds),
+                format!("{points:.0} points; at most {MAX_POINTS}"),
+            ));
+        }
+        let samples = (s.duration_s / c.dt_s).round();
+        if samples * points > MAX_TRACE_VALUES as f64 {
+            return Err(SpindleError::invalid(
+                "sim.duration_s",
+                s.duration_s,
+                format!(
+                    "{samples:.3e} samples per run x {points:.0} runs exceeds {MAX_TRACE_VALUES} trace values (2 GiB); shorten the runs or the grid"
+                ),
+            ));
         }
         if let Some(v) = self.output.psd_segment_s {
             finite_positive("output.psd_segment_s", v)?;
@@ -343,12 +480,13 @@ impl ExperimentConfig {
                 ))
             }
         };
-        let (text, origin) = match &self.plant.file {
-            Some(p) => (
+        let (text, origin) = match (&self.plant.resolved, &self.plant.file) {
+            (Some((text, origin)), _) => (text.clone(), origin.clone()),
+            (None, Some(p)) => (
                 std::fs::read_to_string(p).map_err(|e| SpindleError::io(p, e))?,
                 p.display().to_string(),
             ),
-            None => (
+            (None, None) => (
                 shipped.to_string(),
                 format!("plants/{}.toml (shipped)", self.plant.kind),
             ),

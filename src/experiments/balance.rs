@@ -2,58 +2,164 @@
 //! the sweep, its tables, traces and figures, written into one run folder that appears only
 //! when complete.
 
-use super::store::{fingerprint, PointStore, Shard};
-use super::sweep::{run_sweep_stored, RunResult, Setup, SigmaRow, SweepOutput};
+use super::run_folder::Stage;
+use super::runner::{self, Experiment, PointSpec, Progress, RunOptions, Shard};
+use super::sweep::{run_point, RunResult, Setup, SigmaRow, SweepOutput};
 use crate::analysis::psd::welch;
-use crate::config::ExperimentConfig;
+use crate::config::{ExperimentConfig, Kind};
+use crate::control::lqg::LqgDesign;
 use crate::error::{Result, SpindleError};
-use crate::export::atomic::{ensure_dir, write_bytes};
-use crate::export::manifest::{ArrayEntry, Manifest};
-use crate::export::npy::write_npy;
-use crate::export::pretty_json;
+use crate::network::spec::NetworkSpec;
 use crate::plants::Plant;
-use serde::Serialize;
 use std::fmt::Write as _;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
-/// The headline numbers of a balance run.
-#[derive(Clone, Debug, Serialize)]
-pub struct BalanceReport {
-    pub experiment: String,
-    pub plant: String,
-    /// Joint checked against its limits (CIP `theta`, bicycle `delta`).
-    pub limit_joint: String,
-    /// The limit joint's interval (CIP: critical interval; bicycle: ± critical steer angle).
-    pub limit_interval_rad: (f64, f64),
-    /// Smallest σ at which some seed left the limit interval (CIP: the CoG left the AoS).
-    pub critical_sigma: Option<f64>,
-    /// Mean RMSD about the run mean at the critical σ (deg).
-    pub rmsd_deg_at_critical: Option<f64>,
-    /// σ of the PSD and trace panels (the paper's "V").
-    pub example_sigma: f64,
-    pub rmsd_deg_at_example: f64,
-    /// Frequency of the PSD maximum above 0.05 Hz at the example σ (Hz).
-    pub psd_peak_hz: Option<f64>,
-    /// Mean frequency of the PSD, ∫f P df / ∫P df, a standard posturography measure (Hz).
-    pub psd_mean_frequency_hz: Option<f64>,
-    /// Smallest σ at which a run fell.
-    pub first_fall_sigma: Option<f64>,
-    pub rows: Vec<SigmaRow>,
-    pub wall_s: f64,
-    pub started_utc: String,
-    /// Points computed by this invocation (the others were resumed from `points/`).
-    pub points_computed: usize,
-    /// The spiking controller on the same noise (`[spiking]` in the config).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub spiking: Option<super::spiking_half::SpikingHalf>,
-    #[serde(skip)]
-    pub psd: Option<crate::analysis::psd::Psd>,
-    #[serde(skip)]
-    pub example_trace: Vec<f64>,
+pub use super::sweep::BalanceReport;
+
+/// A σ sweep as a runner [`Experiment`]: the rate points (σ × seed), then the spiking
+/// half's points; every point independent.
+pub struct Sweep<'a> {
+    cfg: &'a ExperimentConfig,
 }
 
-/// Runs the experiment and, if `out` is given, writes the run folder there (resuming from
-/// any points a previous, interrupted run of the same config left in `out/points`).
+impl<'a> Sweep<'a> {
+    pub fn new(cfg: &'a ExperimentConfig) -> Self {
+        Sweep { cfg }
+    }
+}
+
+/// What every point of a sweep shares.
+pub struct SweepPrep {
+    setup: Setup,
+    sigmas: Vec<f64>,
+    designs: Vec<LqgDesign>,
+    /// (σ index, seed index) of each spiking point.
+    spiking: Vec<(usize, usize)>,
+    spec: Option<NetworkSpec>,
+}
+
+impl SweepPrep {
+    fn rate_points(&self, cfg: &ExperimentConfig) -> usize {
+        self.sigmas.len() * cfg.sweep.seeds as usize
+    }
+}
+
+/// Estimated core-seconds of one rate point per simulated second, by plant (measured on
+/// this engine: the CIP's adaptive ODE and the bicycles' 6-state loop).
+fn rate_cost_per_sim_s(kind: &str) -> f64 {
+    match kind {
+        "cip" => 2.0e-4,
+        _ => 3.0e-4,
+    }
+}
+
+impl Experiment for Sweep<'_> {
+    type Point = RunResult;
+    type Prepared = SweepPrep;
+    type Output = BalanceReport;
+
+    fn kind(&self) -> Kind {
+        Kind::Sweep
+    }
+    fn name(&self) -> &str {
+        &self.cfg.name
+    }
+    fn seed(&self) -> u64 {
+        self.cfg.sweep.seed
+    }
+    fn identity(&self) -> Result<serde_json::Value> {
+        self.cfg.identity()
+    }
+    fn replay(&self) -> Result<crate::config::Replay> {
+        self.cfg.replay()
+    }
+    fn config_json(&self) -> serde_json::Value {
+        serde_json::to_value(self.cfg).unwrap_or_default()
+    }
+
+    fn prepare(&self) -> Result<SweepPrep> {
+        let cfg = self.cfg;
+        let setup = Setup::new(cfg)?;
+        let sigmas = cfg.sigma_grid();
+        let designs = sigmas
+            .iter()
+            .map(|&s| setup.design(cfg, s))
+            .collect::<Result<_>>()?;
+        let spec = super::spiking_half::spec_of(cfg)?;
+        Ok(SweepPrep {
+            spiking: super::spiking_half::points(cfg),
+            setup,
+            sigmas,
+            designs,
+            spec,
+        })
+    }
+
+    fn points(&self, prep: &SweepPrep) -> Vec<PointSpec> {
+        let seeds = self.cfg.sweep.seeds as usize;
+        let sim_s = self.cfg.sim.warmup_s + self.cfg.sim.duration_s;
+        let rate = rate_cost_per_sim_s(&self.cfg.plant.kind) * sim_s;
+        let spiking = prep
+            .spec
+            .as_ref()
+            .map_or(0.0, |s| super::spiking_half::cost_per_sim_s(s) * sim_s);
+        let rate_points = (0..prep.sigmas.len()).flat_map(move |i| {
+            (0..seeds).map(move |j| PointSpec {
+                key: format!("rate_s{i:03}_r{j:03}"),
+                cost_s: rate,
+            })
+        });
+        let spiking_points = prep.spiking.iter().map(|&(i, j)| PointSpec {
+            key: format!("spiking_s{i:03}_r{j:03}"),
+            cost_s: spiking + rate,
+        });
+        rate_points.chain(spiking_points).collect()
+    }
+
+    fn compute(&self, prep: &SweepPrep, k: usize) -> Result<RunResult> {
+        let seeds = self.cfg.sweep.seeds as usize;
+        let n_rate = prep.rate_points(self.cfg);
+        if k < n_rate {
+            let (i, j) = (k / seeds, k % seeds);
+            return run_point(self.cfg, &prep.setup, &prep.designs[i], i, j, prep.sigmas[i]);
+        }
+        let (i, j) = prep.spiking[k - n_rate];
+        let spec = prep
+            .spec
+            .as_ref()
+            .ok_or_else(|| SpindleError::Usage("spiking point without a network".into()))?;
+        super::spiking_half::run_point(self.cfg, &prep.setup, &prep.designs[i], spec, i, j, prep.sigmas[i])
+    }
+
+    fn summarise(&self, prep: &SweepPrep, mut points: Vec<RunResult>, computed: usize) -> Result<BalanceReport> {
+        let cfg = self.cfg;
+        let spiking_runs = points.split_off(prep.rate_points(cfg));
+        let sweep = SweepOutput::new(prep.sigmas.clone(), points);
+        let mut report = report(cfg, &prep.setup, &sweep)?;
+        report.spiking = prep.spec.as_ref().map(|spec| {
+            super::spiking_half::summarise(spec, &prep.sigmas, spiking_runs, &sweep.runs, report.example_sigma)
+        });
+        report.points_computed = computed;
+        report.sweep = Some(sweep);
+        Ok(report)
+    }
+
+    fn write(&self, prep: &SweepPrep, report: &BalanceReport, stage: &mut Stage) -> Result<()> {
+        let sweep = report
+            .sweep
+            .as_ref()
+            .ok_or_else(|| SpindleError::Usage("report without its sweep".into()))?;
+        write_tables(stage, sweep, report)?;
+        write_traces(stage, self.cfg, sweep)?;
+        if !self.cfg.output.no_figures {
+            super::figures::balance(stage, &prep.setup, report)?;
+        }
+        Ok(())
+    }
+}
+
+/// Runs the whole sweep and, if `out` is given, writes its run folder there (resuming from
+/// the points a previous, interrupted run of the same experiment left).
 pub fn run(
     cfg: &ExperimentConfig,
     out: Option<&Path>,
@@ -63,75 +169,22 @@ pub fn run(
         .ok_or_else(|| SpindleError::Usage("sweep incomplete".into()))
 }
 
-/// Runs the points of `shard` (saving them in `out/points`); when that completes the grid,
-/// writes the run folder and returns the report, otherwise returns `None`.
+/// Runs the points of `shard`; when that completes the grid, writes the run folder and
+/// returns the report, otherwise returns `None`.
 pub fn run_sharded(
     cfg: &ExperimentConfig,
     out: Option<&Path>,
     progress: &(dyn Fn() + Sync),
     shard: Shard,
 ) -> Result<Option<BalanceReport>> {
-    if shard != Shard::ALL && out.is_none() {
-        return Err(SpindleError::Usage(
-            "a shard needs an output folder for its points".into(),
-        ));
-    }
-    let started = std::time::Instant::now();
-    let started_utc = humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string();
-    let setup = Setup::new(cfg)?;
-    // A bad `[spiking]` network is reported before the rate sweep spends any time.
-    super::spiking_half::spec_of(cfg)?;
-    let sweep = run_sweep_stored(cfg, &setup, progress, out, shard)?;
-    if !sweep.complete() {
-        return Ok(None);
-    }
-    let mut report = report(cfg, &setup, &sweep)?;
-    report.spiking = super::spiking_half::run(
-        cfg,
-        &setup,
-        &sweep.runs,
-        report.example_sigma,
-        out,
-        progress,
-    )?;
-    report.wall_s = started.elapsed().as_secs_f64();
-    report.started_utc = started_utc;
-    report.points_computed = sweep.computed;
-    if let Some(dir) = out {
-        write_run_folder(dir, cfg, &setup, &sweep, &report)?;
-    }
-    Ok(Some(report))
-}
-
-/// Joins the points of shard folders `dirs` into `out` and writes its run folder. Every point
-/// of the grid must be present in one of them; nothing is recomputed.
-pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<BalanceReport> {
-    let first = dirs
-        .first()
-        .ok_or_else(|| SpindleError::Usage("merge needs at least one folder".into()))?;
-    let cfg = PointStore::config(first)?;
-    for d in &dirs[1..] {
-        if fingerprint(&PointStore::config(d)?)? != fingerprint(&cfg)? {
-            return Err(SpindleError::Usage(format!(
-                "{} was made by a different experiment config than {}",
-                d.display(),
-                first.display()
-            )));
-        }
-    }
-    let store = PointStore::open(out, &cfg)?;
-    for d in dirs {
-        if d.as_path() != out {
-            store.absorb(d)?;
-        }
-    }
-    let report = run_sharded(&cfg, Some(out), &|| {}, Shard::NONE)?;
-    report.ok_or_else(|| {
-        SpindleError::Usage(format!(
-            "merge: the folders do not hold every point of {}; run the missing shards first",
-            cfg.name
-        ))
-    })
+    let tick = |_: &Progress| progress();
+    let opts = RunOptions {
+        threads: Some(rayon::current_num_threads()),
+        shard: Some(shard),
+        progress: Some(&tick),
+        ..Default::default()
+    };
+    Ok(runner::run(&Sweep::new(cfg), out, &opts)?.output)
 }
 
 fn report(cfg: &ExperimentConfig, setup: &Setup, sweep: &SweepOutput) -> Result<BalanceReport> {
@@ -210,87 +263,24 @@ fn report(cfg: &ExperimentConfig, setup: &Setup, sweep: &SweepOutput) -> Result<
             .first()
             .map(|r| r.theta.clone())
             .unwrap_or_default(),
+        sweep: None,
     })
-}
-
-/// Writes the tables, traces, figures and manifest into `dir`, each file atomically.
-fn write_run_folder(
-    dir: &Path,
-    cfg: &ExperimentConfig,
-    setup: &Setup,
-    sweep: &SweepOutput,
-    report: &BalanceReport,
-) -> Result<()> {
-    ensure_dir(dir)?;
-    let config = serde_json::to_value(cfg).unwrap_or_default();
-    let mut manifest = Manifest::start(&cfg.name, cfg.sweep.seed, config.clone());
-    manifest.started_utc.clone_from(&report.started_utc);
-    write_tables(dir, sweep, report)?;
-    manifest.arrays = write_traces(dir, cfg, sweep)?;
-    if !cfg.output.no_figures {
-        super::figures::balance(dir, setup, report)?;
-    }
-    let text = pretty_json(&config)?;
-    write_bytes(&dir.join("config.json"), text.as_bytes())?;
-    manifest.finish(dir, report.wall_s)
-}
-
-/// A fresh staging folder beside `dir`.
-pub fn staging_dir(dir: &Path) -> Result<PathBuf> {
-    let name = dir
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .ok_or_else(|| {
-            SpindleError::Usage(format!("output path {} has no folder name", dir.display()))
-        })?;
-    let parent = dir
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    ensure_dir(parent)?;
-    let tmp = parent.join(format!(".{name}.tmp-{}", std::process::id()));
-    if tmp.exists() {
-        std::fs::remove_dir_all(&tmp).map_err(|e| SpindleError::io(&tmp, e))?;
-    }
-    ensure_dir(&tmp)?;
-    Ok(tmp)
-}
-
-/// Moves a complete staging folder to `dir` (replacing an older run), or removes it on error.
-pub fn finish_staging(tmp: &Path, dir: &Path, result: Result<()>) -> Result<()> {
-    if let Err(e) = result {
-        let _ = std::fs::remove_dir_all(tmp);
-        return Err(e);
-    }
-    if dir.exists() {
-        std::fs::remove_dir_all(dir).map_err(|e| SpindleError::io(dir, e))?;
-    }
-    std::fs::rename(tmp, dir).map_err(|e| SpindleError::io(dir, e))
 }
 
 fn fmt_opt(v: Option<f64>) -> String {
     v.map(|x| format!("{x}")).unwrap_or_default()
 }
 
-fn write_tables(dir: &Path, sweep: &SweepOutput, report: &BalanceReport) -> Result<()> {
-    write_bytes(
-        &dir.join("summary.json"),
-        pretty_json(&sweep.rows)?.as_bytes(),
-    )?;
-    write_bytes(&dir.join("summary.csv"), rows_csv(&sweep.rows).as_bytes())?;
-    write_bytes(&dir.join("runs.csv"), runs_csv(&sweep.runs).as_bytes())?;
+fn write_tables(stage: &mut Stage, sweep: &SweepOutput, report: &BalanceReport) -> Result<()> {
+    stage.json("summary.json", &sweep.rows)?;
+    stage.text("summary.csv", &rows_csv(&sweep.rows))?;
+    stage.text("runs.csv", &runs_csv(&sweep.runs))?;
     if let Some(sp) = &report.spiking {
-        write_bytes(
-            &dir.join("summary_spiking.json"),
-            pretty_json(&sp.rows)?.as_bytes(),
-        )?;
-        write_bytes(
-            &dir.join("summary_spiking.csv"),
-            rows_csv(&sp.rows).as_bytes(),
-        )?;
-        write_bytes(&dir.join("runs_spiking.csv"), runs_csv(&sp.runs).as_bytes())?;
+        stage.json("summary_spiking.json", &sp.rows)?;
+        stage.text("summary_spiking.csv", &rows_csv(&sp.rows))?;
+        stage.text("runs_spiking.csv", &runs_csv(&sp.runs))?;
     }
-    write_bytes(&dir.join("report.json"), pretty_json(report)?.as_bytes())
+    stage.json("report.json", report)
 }
 
 fn rows_csv(rows: &[SigmaRow]) -> String {
@@ -355,11 +345,7 @@ fn runs_csv(runs: &[RunResult]) -> String {
 
 /// Balance-angle traces as one array [σ, seed, sample] (rad), NaN after a fall; plus the grid
 /// and the sample times.
-fn write_traces(
-    dir: &Path,
-    cfg: &ExperimentConfig,
-    sweep: &SweepOutput,
-) -> Result<Vec<ArrayEntry>> {
+fn write_traces(stage: &mut Stage, cfg: &ExperimentConfig, sweep: &SweepOutput) -> Result<()> {
     let samples = (cfg.sim.duration_s / cfg.control.dt_s).round() as usize;
     let seeds = cfg.sweep.seeds as usize;
     let mut data = vec![f64::NAN; sweep.sigmas.len() * seeds * samples];
@@ -368,30 +354,144 @@ fn write_traces(
         let n = r.theta.len().min(samples);
         data[start..start + n].copy_from_slice(&r.theta[..n]);
     }
-    let shape = vec![sweep.sigmas.len() as u64, seeds as u64, samples as u64];
-    write_npy(&dir.join("balance_angle_rad.npy"), &shape, &data)?;
-    write_npy(
-        &dir.join("sigma.npy"),
-        &[sweep.sigmas.len() as u64],
-        &sweep.sigmas,
+    let n_sigma = sweep.sigmas.len() as u64;
+    stage.array(
+        "balance_angle_rad.npy",
+        &[n_sigma, seeds as u64, samples as u64],
+        &data,
+        "balance angle (CIP lean, bicycle combined-CoG lean) in rad, [sigma, seed, sample]; NaN after a fall",
     )?;
+    stage.array("sigma.npy", &[n_sigma], &sweep.sigmas, "noise scale of each sigma index")?;
     let t: Vec<f64> = (0..samples)
         .map(|k| cfg.sim.warmup_s + k as f64 * cfg.control.dt_s)
         .collect();
-    write_npy(&dir.join("time_s.npy"), &[samples as u64], &t)?;
-    let entry = |file: &str, shape: Vec<u64>, description: &str| ArrayEntry {
-        file: file.into(),
-        dtype: "<f8",
-        shape,
-        description: description.into(),
+    stage.array("time_s.npy", &[samples as u64], &t, "sample times in s (after the warm-up)")
+}
+
+/// The human-readable summary the CLI prints.
+pub fn summary_text(r: &BalanceReport, out: &str) -> String {
+    let mut out_s = String::new();
+    let (lo, hi) = r.limit_interval_rad;
+    let bicycle = r.plant != "cip";
+    let _ = writeln!(out_s, 
+        "{} — rate (LQG) controller, {}",
+        r.experiment,
+        r.plant.to_uppercase()
+    );
+    let _ = writeln!(out_s, 
+        "limit interval of {}: [{lo:.4}, {hi:.4}] rad  ([{:.2}, {:.2}] deg)",
+        r.limit_joint,
+        lo.to_degrees(),
+        hi.to_degrees()
+    );
+    out_s.push('\n');
+    let angle = if bicycle { "CoG lean" } else { "theta" };
+    let _ = writeln!(out_s, 
+        "{:>10}  {:>16}  {:>11}  {:>9}  {:>6}  {:>11}  {:>10}  {:>7}",
+        "sigma",
+        format!("RMSD {angle} (deg)"),
+        "RMSD-c (deg)",
+        "outside",
+        "fell",
+        format!("max |{}|", r.limit_joint),
+        "max |u|",
+        "sat"
+    );
+    for row in &r.rows {
+        let _ = writeln!(out_s, 
+            "{:>10.3e}  {:>16.4}  {:>11.4}  {:>8.2}%  {:>5.0}%  {:>7.2} deg  {:>7.1} Nm  {:>6.2}%",
+            row.sigma,
+            row.rmsd_deg_mean,
+            row.rmsd_target_deg_mean,
+            100.0 * row.proportion_outside_mean,
+            100.0 * row.fell_fraction,
+            row.max_limit_joint_deg_mean,
+            row.max_torque_nm,
+            100.0 * row.saturated_fraction_mean
+        );
+    }
+    out_s.push('\n');
+    let event = if bicycle {
+        "steering first exceeds the critical angle"
+    } else {
+        "CoG first leaves the area of support"
     };
-    Ok(vec![
-        entry(
-            "balance_angle_rad.npy",
-            shape,
-            "balance angle (CIP lean, bicycle combined-CoG lean) in rad, [sigma, seed, sample]; NaN after a fall",
-        ),
-        entry("sigma.npy", vec![sweep.sigmas.len() as u64], "noise scale of each sigma index"),
-        entry("time_s.npy", vec![samples as u64], "sample times in s (after the warm-up)"),
-    ])
+    match (r.critical_sigma, r.rmsd_deg_at_critical) {
+        (Some(s), Some(d)) if bicycle => {
+            let _ = writeln!(out_s, "{event} at sigma = {s:.3e} (RMSD {d:.3} deg)");
+        }
+        (Some(s), Some(d)) => {
+            let _ = writeln!(out_s, "{event} at sigma = {s:.3e} (RMSD {d:.3} deg; tolerance line 1.5 deg)");
+        }
+        _ => {
+            let _ = writeln!(out_s, "never outside the limit interval on this grid");
+        }
+    }
+    if let Some(s) = r.first_fall_sigma {
+        let _ = writeln!(out_s, "first fall at sigma = {s:.3e}");
+    }
+    let largest = r
+        .rows
+        .iter()
+        .filter(|row| row.fell_fraction == 0.0 && row.rmsd_deg_mean.is_finite())
+        .map(|row| row.rmsd_deg_mean)
+        .fold(f64::NAN, f64::max);
+    let _ = writeln!(out_s, "largest RMSD with no fall: {largest:.3} deg");
+    let _ = writeln!(out_s, 
+        "example sigma (PSD, trace): {:.3e}, RMSD {:.3} deg, PSD peak {}, mean frequency {}",
+        r.example_sigma,
+        r.rmsd_deg_at_example,
+        hz(r.psd_peak_hz),
+        hz(r.psd_mean_frequency_hz)
+    );
+    if let Some(sp) = &r.spiking {
+        out_s.push('\n');
+        let _ = writeln!(out_s, 
+            "spiking controller ({}, N = {}) on the same noise:",
+            sp.network, sp.recurrent_neurons
+        );
+        let _ = writeln!(out_s, 
+            "{:>10}  {:>5}  {:>16}  {:>16}  {:>6}  {:>11}",
+            "sigma",
+            "runs",
+            format!("RMSD {angle} (deg)"),
+            "rate, same σ",
+            "fell",
+            format!("max |{}|", r.limit_joint)
+        );
+        for row in &sp.rows {
+            let rate = r
+                .rows
+                .iter()
+                .find(|q| q.sigma == row.sigma)
+                .map_or(f64::NAN, |q| q.rmsd_deg_mean);
+            let _ = writeln!(out_s, 
+                "{:>10.3e}  {:>5}  {:>16.4}  {:>16.4}  {:>5.0}%  {:>7.2} deg",
+                row.sigma,
+                row.runs,
+                row.rmsd_deg_mean,
+                rate,
+                100.0 * row.fell_fraction,
+                row.max_limit_joint_deg_mean
+            );
+        }
+        match sp.first_fall_sigma {
+            Some(s) => {
+                let _ = writeln!(out_s, "spiking: first fall at sigma = {s:.3e}");
+            }
+            None => {
+                let _ = writeln!(out_s, "spiking: no fall on its grid");
+            }
+        }
+        if let Some(d) = sp.largest_controlled_rmsd_deg {
+            let _ = writeln!(out_s, "spiking: largest RMSD with no fall: {d:.3} deg");
+        }
+    }
+    let _ = writeln!(out_s, "outputs: {}  (wall {:.1} s)", out, r.wall_s);
+    out_s
+}
+
+fn hz(f: Option<f64>) -> String {
+    f.map(|f| format!("{f:.3} Hz"))
+        .unwrap_or_else(|| "n/a".into())
 }

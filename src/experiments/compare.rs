@@ -26,19 +26,19 @@
 //! fraction = 0.5
 //! ```
 
-use super::balance::{finish_staging, staging_dir};
 use super::mix_seed;
+use super::run_folder::Stage;
+use super::runner::{self, Experiment, PointSpec, RunOptions};
 use super::sweep::Setup;
 use crate::analysis::stats;
 use crate::config::{
-    ControlSection, ExperimentConfig, OutputSection, PlantSection, SimSection, SweepSection,
+    files, json_of, replay_of, resolve_network, ConfigText, ControlSection, ExperimentConfig,
+    Files, Kind, OutputSection, PlantSection, Replay, SimSection, SweepSection,
 };
 use crate::control::lqg::LqgDesign;
 use crate::error::{Result, SpindleError};
-use crate::export::atomic::write_bytes;
 use crate::export::figures::{save, Figure, Legend, Panel, Series, Style};
 use crate::export::npy::write_npy;
-use crate::export::pretty_json;
 use crate::network::compile::{compile_controller, LAYER_NAMES};
 use crate::network::controller::{
     EngineStats, LayerSpikeStats, Silencing, SpikingController, SpikingOptions,
@@ -52,6 +52,7 @@ use nalgebra::DVector;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
+use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 /// The comparison config format this build reads.
@@ -86,9 +87,12 @@ pub struct ComparisonConfig {
     pub output: CompareOutput,
     #[serde(default)]
     pub silencing: Option<SilencingSection>,
-    /// Resolved network spec (filled by [`load_comparison`] / [`parse_comparison`]).
+    /// Resolved network spec (filled when the config is loaded).
     #[serde(skip)]
     pub network_spec: Option<NetworkSpec>,
+    /// The texts of the files the config referenced, by reference (filled on load).
+    #[serde(skip)]
+    pub recorded_files: std::collections::BTreeMap<String, String>,
 }
 
 /// What to write.
@@ -134,80 +138,72 @@ pub struct SilencingSection {
     pub seed: u64,
 }
 
-/// Parses and validates comparison TOML; relative paths are resolved against `base_dir`
-/// (None: shipped network and plant files are used).
+/// Parses and validates comparison TOML (`kind`, if present, must be `comparison`);
+/// references resolve against `base_dir` (None: the shipped files only).
 pub fn parse_comparison(
     text: &str,
     origin: &str,
     base_dir: Option<&Path>,
 ) -> Result<ComparisonConfig> {
-    let mut cfg: ComparisonConfig =
-        toml::from_str(text).map_err(|e| SpindleError::ConfigParse {
-            path: origin.to_string(),
-            message: e.to_string(),
-        })?;
-    if cfg.version != COMPARISON_VERSION {
-        return Err(SpindleError::invalid(
-            "version",
-            cfg.version,
-            format!("this build reads version {COMPARISON_VERSION}"),
-        ));
-    }
-    let spec = resolve_network(&cfg.network, base_dir)?;
-    match base_dir {
-        Some(base) => {
-            if let Some(f) = &cfg.plant.file {
-                if f.is_relative() {
-                    cfg.plant.file = Some(base.join(f));
-                }
-            }
+    let mut table: toml::Table =
+        toml::from_str(text).map_err(|e| files::parse_error(origin, e))?;
+    if let Some(k) = table.remove("kind") {
+        if k.as_str() != Some("comparison") {
+            return Err(SpindleError::invalid("kind", k, "expected \"comparison\""));
         }
-        None => cfg.plant.file = None,
     }
-    cfg.network_spec = Some(spec);
-    cfg.validate()?;
-    Ok(cfg)
+    ComparisonConfig::from_table(table, origin, &Files::new(base_dir.map(Path::to_path_buf)))
 }
 
 /// Reads a comparison config file.
 pub fn load_comparison(path: &Path) -> Result<ComparisonConfig> {
-    let text = std::fs::read_to_string(path).map_err(|e| SpindleError::io(path, e))?;
-    let base = path.parent().map(|p| {
-        if p.as_os_str().is_empty() {
-            PathBuf::from(".")
-        } else {
-            p.to_path_buf()
-        }
-    });
-    parse_comparison(&text, &path.display().to_string(), base.as_deref())
-}
-
-/// True if `text` looks like a comparison config (it names a `network` and is not a
-/// `study`), so the CLI can dispatch `spindle run FILE` between balance and comparison
-/// experiments.
-pub fn is_comparison_text(text: &str) -> bool {
-    toml::from_str::<toml::Value>(text)
-        .ok()
-        .map(|v| v.get("network").is_some_and(|n| n.is_str()) && v.get("study").is_none())
-        .unwrap_or(false)
-}
-
-pub(crate) fn resolve_network(network: &str, base_dir: Option<&Path>) -> Result<NetworkSpec> {
-    let stem = Path::new(network)
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    match base_dir {
-        Some(base) if network.ends_with(".toml") => NetworkSpec::load(&base.join(network)),
-        _ => NetworkSpec::shipped(if network.ends_with(".toml") {
-            &stem
-        } else {
-            network
-        }),
+    let text = ConfigText::read(path)?;
+    let (kind, table) = text.table()?;
+    if kind != Kind::Comparison {
+        return Err(SpindleError::invalid("kind", kind.name(), "expected \"comparison\""));
     }
+    ComparisonConfig::from_table(table, &text.origin, &Files::new(text.base_dir.clone()))
 }
 
 impl ComparisonConfig {
+    /// The typed config of a parsed table (without `kind`), references resolved through
+    /// `files`, validated.
+    pub fn from_table(table: toml::Table, origin: &str, files: &Files) -> Result<Self> {
+        let mut cfg: ComparisonConfig = files::typed(table, origin)?;
+        if cfg.version != COMPARISON_VERSION {
+            return Err(SpindleError::invalid(
+                "version",
+                cfg.version,
+                format!("this build reads version {COMPARISON_VERSION}"),
+            ));
+        }
+        cfg.resolve(files)?;
+        Ok(cfg)
+    }
+
+    /// Resolves the network and plant references through `files`, then validates.
+    pub fn resolve(&mut self, files: &Files) -> Result<()> {
+        self.network_spec = Some(resolve_network("network", &self.network, files)?);
+        self.plant.resolve(files)?;
+        self.recorded_files = files.recorded();
+        self.validate()
+    }
+
+    /// What the points depend on: every section but the name, description and output,
+    /// with the parsed plant parameters and network spec in place of their references.
+    pub fn identity(&self) -> Result<serde_json::Value> {
+        let mut c = self.clone();
+        c.name.clear();
+        c.description.clear();
+        c.output = CompareOutput::default();
+        c.network.clear();
+        c.plant.file = None;
+        let mut v = json_of(&c)?;
+        v["plant"]["params"] = self.experiment_config().plant()?.params_json();
+        v["network_spec"] = json_of(self.spec()?)?;
+        Ok(v)
+    }
+
     /// Checks ranges serde cannot.
     pub fn validate(&self) -> Result<()> {
         if self.sigmas.is_empty() {
@@ -288,6 +284,7 @@ impl ComparisonConfig {
             },
             output: OutputSection::default(),
             spiking: None,
+            recorded_files: self.recorded_files.clone(),
         }
     }
 
@@ -308,7 +305,7 @@ impl ComparisonConfig {
 }
 
 /// One (σ, N) comparison.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Comparison {
     pub sigma: f64,
     pub neurons: usize,
@@ -357,6 +354,14 @@ pub struct Comparison {
     #[serde(skip)]
     pub raster: Option<SpikeRecorder>,
     #[serde(skip)]
+    pub layer_sizes: [usize; 3],
+}
+
+/// A comparison as stored in the point folder: the row with its raster window.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct StoredComparison {
+    pub row: Comparison,
+    pub raster: Option<SpikeRecorder>,
     pub layer_sizes: [usize; 3],
 }
 
@@ -565,56 +570,132 @@ pub fn compare_point(
     })
 }
 
+/// What every point of a comparison shares.
+pub struct ComparisonPrep {
+    setup: Setup,
+    designs: Vec<LqgDesign>,
+    neurons: Vec<usize>,
+    spec: NetworkSpec,
+}
+
+impl Experiment for ComparisonConfig {
+    type Point = StoredComparison;
+    type Prepared = ComparisonPrep;
+    type Output = Vec<Comparison>;
+
+    fn kind(&self) -> Kind {
+        Kind::Comparison
+    }
+    fn name(&self) -> &str {
+        &self.name
+    }
+    fn seed(&self) -> u64 {
+        self.seed
+    }
+    fn identity(&self) -> Result<serde_json::Value> {
+        ComparisonConfig::identity(self)
+    }
+    fn replay(&self) -> Result<Replay> {
+        replay_of(Kind::Comparison, self, &self.recorded_files)
+    }
+    fn config_json(&self) -> serde_json::Value {
+        serde_json::to_value(self).unwrap_or_default()
+    }
+
+    fn prepare(&self) -> Result<ComparisonPrep> {
+        let exp = self.experiment_config();
+        let setup = Setup::new(&exp)?;
+        let designs = self
+            .sigmas
+            .iter()
+            .map(|&s| setup.design(&exp, s))
+            .collect::<Result<_>>()?;
+        Ok(ComparisonPrep {
+            setup,
+            designs,
+            neurons: self.neuron_grid()?,
+            spec: self.spec()?.clone(),
+        })
+    }
+
+    fn points(&self, prep: &ComparisonPrep) -> Vec<PointSpec> {
+        let sim_s = self.sim.warmup_s + self.sim.duration_s;
+        let mut v = Vec::new();
+        for i in 0..self.sigmas.len() {
+            for (j, &n) in prep.neurons.iter().enumerate() {
+                let mut spec = prep.spec.clone();
+                spec.recurrent.neurons = n;
+                v.push(PointSpec {
+                    key: format!("cmp_s{i:03}_n{j:03}"),
+                    cost_s: sim_s * super::spiking_half::cost_per_sim_s(&spec),
+                });
+            }
+        }
+        v
+    }
+
+    fn compute(&self, prep: &ComparisonPrep, k: usize) -> Result<StoredComparison> {
+        let (i, j) = (k / prep.neurons.len(), k % prep.neurons.len());
+        let mut spec = prep.spec.clone();
+        spec.recurrent.neurons = prep.neurons[j];
+        let silencing = self.silencing.as_ref().map(|s| Silencing {
+            at_s: s.at_s,
+            fraction: s.fraction,
+            seed: s.seed,
+        });
+        let mut row = compare_point(
+            &prep.setup,
+            &prep.designs[i],
+            &spec,
+            self.sigmas[i],
+            mix_seed(self.seed, i as u64, 0),
+            silencing,
+            self.output.raster_window_s,
+        )?;
+        Ok(StoredComparison {
+            raster: row.raster.take(),
+            layer_sizes: row.layer_sizes,
+            row,
+        })
+    }
+
+    fn summarise(
+        &self,
+        _: &ComparisonPrep,
+        points: Vec<StoredComparison>,
+        _: usize,
+    ) -> Result<Vec<Comparison>> {
+        Ok(points
+            .into_iter()
+            .map(|p| {
+                let mut row = p.row;
+                row.raster = p.raster;
+                row.layer_sizes = p.layer_sizes;
+                row
+            })
+            .collect())
+    }
+
+    fn write(&self, _: &ComparisonPrep, rows: &Vec<Comparison>, stage: &mut Stage) -> Result<()> {
+        write_folder(stage, self, rows)
+    }
+}
+
 /// Runs every (σ, N) of the config (in parallel on the current rayon pool, results in grid
 /// order: σ major, N minor) and, if `out` is given, writes the run folder there
 /// (`comparison.json`, `comparison.csv`, the raster `.npy` files and `raster.json`, figures).
 pub fn run_comparison(cfg: &ComparisonConfig, out: Option<&Path>) -> Result<Vec<Comparison>> {
-    let exp = cfg.experiment_config();
-    let setup = Setup::new(&exp)?;
-    let spec = cfg.spec()?;
-    let ns = cfg.neuron_grid()?;
-    let designs: Vec<LqgDesign> = cfg
-        .sigmas
-        .iter()
-        .map(|&s| setup.design(&exp, s))
-        .collect::<Result<_>>()?;
-    let points: Vec<(usize, usize)> = (0..cfg.sigmas.len())
-        .flat_map(|i| (0..ns.len()).map(move |j| (i, j)))
-        .collect();
-    let silencing = cfg.silencing.as_ref().map(|s| Silencing {
-        at_s: s.at_s,
-        fraction: s.fraction,
-        seed: s.seed,
-    });
-    let results: Vec<Comparison> = points
-        .par_iter()
-        .map(|&(i, j)| {
-            let mut sp = spec.clone();
-            sp.recurrent.neurons = ns[j];
-            compare_point(
-                &setup,
-                &designs[i],
-                &sp,
-                cfg.sigmas[i],
-                mix_seed(cfg.seed, i as u64, 0),
-                silencing,
-                cfg.output.raster_window_s,
-            )
-        })
-        .collect::<Result<_>>()?;
-    if let Some(dir) = out {
-        let tmp = staging_dir(dir)?;
-        let r = write_folder(&tmp, cfg, &results);
-        finish_staging(&tmp, dir, r)?;
-    }
-    Ok(results)
+    let opts = RunOptions {
+        threads: Some(rayon::current_num_threads()),
+        ..Default::default()
+    };
+    runner::run(cfg, out, &opts)?
+        .output
+        .ok_or_else(|| SpindleError::Usage("comparison incomplete".into()))
 }
 
-fn write_folder(dir: &Path, cfg: &ComparisonConfig, results: &[Comparison]) -> Result<()> {
-    write_bytes(
-        &dir.join("comparison.json"),
-        pretty_json(&results)?.as_bytes(),
-    )?;
+fn write_folder(stage: &mut Stage, cfg: &ComparisonConfig, results: &[Comparison]) -> Result<()> {
+    stage.json("comparison.json", results)?;
     let mut csv = String::from(
         "sigma,neurons,fell_rate,fell_spiking,rmsd_deg_rate,rmsd_deg_spiking,theta_rms_diff_deg,\
          xhat_rms_error_theta,xhat_rms_error_omega,torque_rms_error_nm,torque_max_nm_rate,\
@@ -643,12 +724,8 @@ fn write_folder(dir: &Path, cfg: &ComparisonConfig, results: &[Comparison]) -> R
             r.wall_s_spiking
         ));
     }
-    write_bytes(&dir.join("comparison.csv"), csv.as_bytes())?;
-    write_bytes(&dir.join("config.json"), pretty_json(cfg)?.as_bytes())?;
-    write_bytes(
-        &dir.join("network.json"),
-        pretty_json(cfg.spec()?)?.as_bytes(),
-    )?;
+    stage.text("comparison.csv", &csv)?;
+    stage.json("network.json", cfg.spec()?)?;
 
     // The raster of one run.
     let want_sigma = cfg.output.raster_sigma.unwrap_or_else(|| {
@@ -670,13 +747,17 @@ fn write_folder(dir: &Path, cfg: &ComparisonConfig, results: &[Comparison]) -> R
     let empty = SpikeRecorder::new();
     let raster = run.raster.as_ref().unwrap_or(&empty);
     let count = raster.times_s().len() as u64;
+    let dir = stage.dir().to_path_buf();
     write_npy(&dir.join("raster_times_s.npy"), &[count], raster.times_s())?;
+    stage.push_array("raster_times_s.npy", "<f8", &[count], "spike times of the raster run (s from the start of the run)");
     write_npy(&dir.join("raster_neurons.npy"), &[count], raster.neurons())?;
+    stage.push_array("raster_neurons.npy", "<u4", &[count], "global neuron index of each spike (raster.json gives each layer's first index)");
     write_npy(
         &dir.join("raster_layers.npy"),
         &[count],
         raster.populations(),
     )?;
+    stage.push_array("raster_layers.npy", "|u1", &[count], "layer of each spike: 0 afferent, 1 recurrent, 2 motor");
     let mut offset = 0;
     let layers: Vec<serde_json::Value> = (0..3)
         .map(|l| {
@@ -703,9 +784,10 @@ fn write_folder(dir: &Path, cfg: &ComparisonConfig, results: &[Comparison]) -> R
         },
         "layers": layers,
     });
-    write_bytes(&dir.join("raster.json"), pretty_json(&meta)?.as_bytes())?;
+    stage.json("raster.json", &meta)?;
     if !cfg.output.no_figures {
-        raster_figure(dir, run, raster)?;
+        raster_figure(&dir, run, raster)?;
+        stage.record_figure("raster");
     }
     Ok(())
 }
@@ -762,4 +844,51 @@ pub fn setup_for(cfg: &ComparisonConfig, sigma: f64) -> Result<(Setup, LqgDesign
     let design = setup.design(&exp, sigma)?;
     let target = setup.target.clone();
     Ok((setup, design, target))
+}
+
+/// The human-readable summary the CLI prints.
+pub fn summary_text(cfg: &ComparisonConfig, rows: &[Comparison], out: &str) -> String {
+    let (name, plant) = (&cfg.name, &cfg.plant.kind);
+    let mut s = String::new();
+    let _ = writeln!(s, 
+        "{name} — spiking (SCN) vs rate (LQG) controller, {}, same noise",
+        plant.to_uppercase()
+    );
+    s.push('\n');
+    let _ = writeln!(s, 
+        "{:>9}  {:>6}  {:>10}  {:>10}  {:>10}  {:>12}  {:>9}  {:>25}  {:>5}",
+        "sigma",
+        "N",
+        "RMSD rate",
+        "RMSD spike",
+        "dtheta rms",
+        "xhat err (θ)",
+        "fell r/s",
+        "rate Hz aff/rec/mot",
+        "CV"
+    );
+    for r in rows {
+        let hz = |layer: &str| r.rate_hz_per_layer.get(layer).copied().unwrap_or(f64::NAN);
+        let _ = writeln!(s, 
+            "{:>9.2e}  {:>6}  {:>8.4}°  {:>8.4}°  {:>8.4}°  {:>9.2e} rad  {:>4}/{:<4}  {:>7.1}/{:>7.1}/{:>7.1}  {:>5.2}",
+            r.sigma,
+            r.neurons,
+            r.rmsd_deg_rate,
+            r.rmsd_deg_spiking,
+            r.theta_rms_diff_deg,
+            r.xhat_rms_error.first().copied().unwrap_or(f64::NAN),
+            if r.fell_rate { "yes" } else { "no" },
+            if r.fell_spiking { "yes" } else { "no" },
+            hz("afferent"),
+            hz("recurrent"),
+            hz("motor"),
+            r.cv_isi
+        );
+    }
+    s.push('\n');
+    let _ = writeln!(s, 
+        "outputs: {} (comparison.json, raster .npy, figures)",
+        out
+    );
+    s
 }

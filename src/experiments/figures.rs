@@ -1,10 +1,9 @@
 //! The figures of each experiment, built from its report with `export::figures`.
 
-use super::balance::BalanceReport;
-use super::sweep::{Setup, SigmaRow};
+use super::run_folder::Stage;
+use super::sweep::{BalanceReport, Setup, SigmaRow};
 use crate::error::Result;
 use crate::export::figures::{save, Figure, Legend, Panel, Series, Style};
-use std::path::Path;
 
 /// Tolerated RMSD of vestibular-loss patients relying on proprioception (paper's ref. 23).
 pub const TOLERATED_RMSD_DEG: f64 = 1.5;
@@ -19,7 +18,8 @@ struct Labels {
 
 /// Fig. 2 (CIP) or Fig. 4 (bicycles): A (RMSD and limit excursions vs σ), B (PSD at the "V"),
 /// C (example trace).
-pub fn balance(dir: &Path, setup: &Setup, r: &BalanceReport) -> Result<()> {
+pub fn balance(stage: &mut Stage, setup: &Setup, r: &BalanceReport) -> Result<()> {
+    let dir = stage.dir().to_path_buf();
     let labels = if r.plant == "cip" {
         Labels {
             stem: "fig2",
@@ -67,8 +67,11 @@ pub fn balance(dir: &Path, setup: &Setup, r: &BalanceReport) -> Result<()> {
     if let Some(s) = r.critical_sigma {
         rmsd.vlines.push((s, labels.limit_event.into()));
     }
-    rmsd.markers
-        .push((r.example_sigma, r.rmsd_deg_at_example, "V".into()));
+    // A grid where every σ fell has no "V" to mark: the panel shows the falls instead.
+    if r.rmsd_deg_at_example.is_finite() {
+        rmsd.markers
+            .push((r.example_sigma, r.rmsd_deg_at_example, "V".into()));
+    }
 
     let mut outside = Panel::new(
         "A  time outside the critical interval",
@@ -118,6 +121,7 @@ pub fn balance(dir: &Path, setup: &Setup, r: &BalanceReport) -> Result<()> {
         },
         &dir.join(format!("{}a", labels.stem)),
     )?;
+    stage.record_figure(&format!("{}a", labels.stem));
 
     if let Some(psd) = &r.psd {
         let mut p = Panel::new(
@@ -146,6 +150,7 @@ pub fn balance(dir: &Path, setup: &Setup, r: &BalanceReport) -> Result<()> {
             },
             &dir.join(format!("{}b", labels.stem)),
         )?;
+        stage.record_figure(&format!("{}b", labels.stem));
     }
 
     if !r.example_trace.is_empty() {
@@ -182,6 +187,7 @@ pub fn balance(dir: &Path, setup: &Setup, r: &BalanceReport) -> Result<()> {
             },
             &dir.join(format!("{}c", labels.stem)),
         )?;
+        stage.record_figure(&format!("{}c", labels.stem));
     }
     Ok(())
 }

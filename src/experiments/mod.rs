@@ -1,11 +1,13 @@
-//! Experiments: σ sweeps over seeds, run in parallel, reproducible from the seed at any
-//! thread count (every run owns a noise stream derived from the base seed and its grid
-//! position, and results are collected in grid order).
+//! Experiments: σ sweeps, comparisons and studies, each a list of independent points run by
+//! one harness ([`runner`]) into one kind of run folder ([`run_folder`]); reproducible from
+//! the seed at any thread count (every run owns a noise stream derived from the base seed
+//! and its position, and results are collected in point order).
 
 pub mod balance;
 pub mod figures;
+pub mod run_folder;
+pub mod runner;
 pub mod spiking_half;
-pub mod store;
 pub mod sweep;
 
 /// SplitMix64 finaliser: decorrelates seeds derived from nearby integers.
@@ -40,7 +42,6 @@ pub fn synth_plant(kind: &str, dt_s: f64, sigma: f64) -> crate::Result<serde_jso
         .map(|(_, t)| *t)
         .unwrap_or_default();
     let mut cfg = ExperimentConfig::parse(text, file)?;
-    cfg.plant.file = None;
     cfg.control.dt_s = dt_s;
     cfg.validate()?;
     let setup = sweep::Setup::new(&cfg)?;

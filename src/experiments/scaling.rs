@@ -31,16 +31,17 @@
 
 use super::compare::{compare_point, ComparisonConfig};
 use super::mix_seed;
+use super::run_folder::Stage;
+use super::runner::{Experiment, PointSpec};
 use super::study::{
-    fingerprint, load_study, parse_study, peak_heap_growth, resolved, run_queue, start_manifest,
-    study_experiment, write_array, write_json, write_tally, Study, StudyRun,
+    load_study, parse_study, peak_heap_growth, resolved, run_study, study_experiment, study_identity, write_array,
+    write_tally, Shared, Study,
 };
 use super::sweep::Setup;
 use crate::analysis::fit::{fit_loglog, LogLogFit};
 use crate::analysis::stats;
-use crate::config::{ControlSection, PlantSection, SimSection};
+use crate::config::{replay_of, ControlSection, Kind, PlantSection, Replay, SimSection};
 use crate::error::{Result, SpindleError};
-use crate::export::atomic::write_bytes;
 use crate::export::figures::{save, Figure, Legend, Panel, Series, Style};
 use crate::network::spec::{NetworkSpec, Scaling};
 use serde::{Deserialize, Serialize};
@@ -55,8 +56,6 @@ pub const SCALING_VERSION: u32 = 1;
 #[serde(deny_unknown_fields)]
 pub struct ScalingConfig {
     pub version: u32,
-    /// Must be `"scaling"`.
-    pub study: String,
     pub name: String,
     #[serde(default)]
     pub description: String,
@@ -144,8 +143,21 @@ pub fn load_scaling(path: &Path) -> Result<ScalingConfig> {
 }
 
 impl Study for ScalingConfig {
-    const KIND: &'static str = "scaling";
+    const KIND: Kind = Kind::Scaling;
     const VERSION: u32 = SCALING_VERSION;
+    fn shared(&self) -> Shared<'_> {
+        Shared {
+            version: self.version,
+            name: &self.name,
+            description: &self.description,
+            network: &self.network,
+            sigma: self.sigma,
+            seed: self.seed,
+            plant: &self.plant,
+            control: &self.control,
+            sim: &self.sim,
+        }
+    }
     fn set_base(&mut self, base: ComparisonConfig) {
         self.base = Some(base);
     }
@@ -335,13 +347,13 @@ impl ScalingConfig {
         v
     }
 
-    fn fingerprint(&self) -> Result<String> {
-        let mut c = self.clone();
-        c.name = String::new();
-        c.description = String::new();
-        c.output = StudyOutput::default();
-        c.fit_ranges = all_n();
-        fingerprint(&c)
+    /// What the points depend on (see [`study_identity`]): the fits' ranges, the output
+    /// options, the name and the description are left out.
+    pub fn identity(&self) -> Result<serde_json::Value> {
+        study_identity(self, self.base()?, |c| {
+            c.output = StudyOutput::default();
+            c.fit_ranges = all_n();
+        })
     }
 }
 
@@ -612,76 +624,121 @@ pub fn fit_all(cfg: &ScalingConfig, points: &[ScalingPoint]) -> Vec<ScalingFit> 
     fits
 }
 
-/// Runs (or resumes) the study and, if `out` is given, writes its run folder there.
-/// `progress` receives a line per finished point.
-pub fn run_scaling(
-    cfg: &ScalingConfig,
-    out: Option<&Path>,
-    progress: &(dyn Fn(&str) + Sync),
-) -> Result<ScalingOutput> {
-    let run = StudyRun::start(cfg.sigma, out, || cfg.experiment(), || cfg.fingerprint())?;
-    let items = cfg.points();
-    // Largest networks first: the longest runs must not start last.
-    let mut order: Vec<usize> = (0..items.len()).collect();
-    order.sort_by_key(|&k| {
-        let (r, i, _) = items[k];
-        let spec = cfg.spec_for(r, cfg.neurons[i] as usize, 0);
-        let size = spec
-            .map(|s| {
-                s.recurrent.neurons + 2 * (s.afferent.neurons_per_sign + s.motor.neurons_per_sign)
+/// What every point of a study shares: the closed-loop setup, the LQG design at the study's
+/// σ, and when the run started.
+pub struct StudyPrep {
+    pub setup: Setup,
+    pub design: crate::control::lqg::LqgDesign,
+    pub started: std::time::Instant,
+}
+
+impl StudyPrep {
+    /// The setup and design of a study's shared sections.
+    pub fn new(exp: &crate::config::ExperimentConfig, sigma: f64) -> Result<Self> {
+        let setup = Setup::new(exp)?;
+        let design = setup.design(exp, sigma)?;
+        Ok(StudyPrep {
+            setup,
+            design,
+            started: std::time::Instant::now(),
+        })
+    }
+}
+
+/// Estimated core-seconds of one point: the spiking loop's cost model
+/// ([`super::spiking_half::cost_per_sim_s`]) on the point's network.
+fn point_cost_s(spec: &NetworkSpec, sim_s: f64) -> f64 {
+    let pools = 2 * (spec.afferent.neurons_per_sign + spec.motor.neurons_per_sign);
+    let mut s = spec.clone();
+    s.recurrent.neurons += pools;
+    sim_s * super::spiking_half::cost_per_sim_s(&s)
+}
+
+impl Experiment for ScalingConfig {
+    type Point = ScalingPoint;
+    type Prepared = StudyPrep;
+    type Output = ScalingOutput;
+
+    fn kind(&self) -> Kind {
+        Kind::Scaling
+    }
+    fn name(&self) -> &str {
+        &self.name
+    }
+    fn seed(&self) -> u64 {
+        self.seed
+    }
+    fn identity(&self) -> Result<serde_json::Value> {
+        ScalingConfig::identity(self)
+    }
+    fn replay(&self) -> Result<Replay> {
+        replay_of(Kind::Scaling, self, &self.base()?.recorded_files)
+    }
+    fn config_json(&self) -> serde_json::Value {
+        serde_json::to_value(self).unwrap_or_default()
+    }
+    fn prepare(&self) -> Result<StudyPrep> {
+        StudyPrep::new(&self.experiment()?, self.sigma)
+    }
+    fn points(&self, _: &StudyPrep) -> Vec<PointSpec> {
+        let sim_s = self.sim.warmup_s + self.sim.duration_s;
+        self.points()
+            .into_iter()
+            .map(|(r, i, j)| PointSpec {
+                key: format!("r{r}_n{i:02}_s{j:03}"),
+                cost_s: self
+                    .spec_for(r, self.neurons[i] as usize, 0)
+                    .map_or(1.0, |s| point_cost_s(&s, sim_s)),
             })
-            .unwrap_or(0);
-        (std::cmp::Reverse(size), k)
-    });
-    let computed = std::sync::atomic::AtomicUsize::new(0);
-    let done = std::sync::atomic::AtomicUsize::new(0);
-    let total = items.len();
-    let points = run_queue(&items, &order, |&(r, i, j)| {
-        let key = format!("r{r}_n{i:02}_s{j:03}");
-        let (p, fresh) = run.point(&key, || run_point(cfg, &run.setup, &run.design, (r, i, j)))?;
-        if !fresh {
-            done.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-            return Ok(p);
-        }
-        computed.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-        let k = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
-        progress(&format!(
-            "  [{k}/{total}] {} N = {}, seed {j}: Δθ {:.3e}°, {:.2} Hz/neuron, {:.3} wall s/sim s, {:.1} MB{}",
+            .collect()
+    }
+    fn compute(&self, prep: &StudyPrep, k: usize) -> Result<ScalingPoint> {
+        let at = self.points()[k];
+        run_point(self, &prep.setup, &prep.design, at)
+    }
+    fn describe(&self, p: &ScalingPoint) -> Option<String> {
+        Some(format!(
+            "  {} N = {}, seed {}: Δθ {:.3e}°, {:.2} Hz/neuron, {:.3} wall s/sim s, {:.1} MB{}",
             p.scaling,
             p.neurons,
+            p.seed_index,
             p.theta_rms_diff_deg,
             p.rate_hz_recurrent,
             p.wall_per_sim_s,
             p.heap_peak_mb,
             if p.fell_spiking { ", FELL" } else { "" }
-        ));
-        Ok(p)
-    })?;
-    let rows = summarise(cfg, &points);
-    let fits = fit_all(cfg, &points);
-    let output = ScalingOutput {
-        points,
-        rows,
-        fits,
-        computed: computed.into_inner(),
-        wall_s: run.wall_s(),
-    };
-    run.write_results(out, |tmp, started_utc| {
-        write_folder(tmp, cfg, &output, started_utc)
-    })?;
-    Ok(output)
+        ))
+    }
+    fn summarise(&self, prep: &StudyPrep, points: Vec<ScalingPoint>, computed: usize) -> Result<ScalingOutput> {
+        Ok(ScalingOutput {
+            rows: summarise(self, &points),
+            fits: fit_all(self, &points),
+            points,
+            computed,
+            wall_s: prep.started.elapsed().as_secs_f64(),
+        })
+    }
+    fn write(&self, _: &StudyPrep, out: &ScalingOutput, stage: &mut Stage) -> Result<()> {
+        write_folder(stage, self, out)
+    }
 }
 
-fn write_folder(
-    dir: &Path,
+/// Runs (or resumes) the study and, if `out` is given, writes its run folder there.
+/// `progress` receives a line per freshly computed point.
+pub fn run_scaling(
     cfg: &ScalingConfig,
-    out: &ScalingOutput,
-    started_utc: &str,
-) -> Result<()> {
-    let mut manifest = start_manifest(dir, cfg, &cfg.name, cfg.seed, started_utc)?;
-    write_json(dir, "summary.json", &out.rows)?;
-    write_json(dir, "fits.json", &out.fits)?;
-    write_json(dir, "runs.json", &out.points)?;
+    out: Option<&Path>,
+    progress: &(dyn Fn(&str) + Sync),
+) -> Result<ScalingOutput> {
+    run_study(cfg, out, progress)
+}
+
+fn write_folder(stage: &mut Stage, cfg: &ScalingConfig, out: &ScalingOutput) -> Result<()> {
+    let dir_buf = stage.dir().to_path_buf();
+    let dir = dir_buf.as_path();
+    stage.json("summary.json", &out.rows)?;
+    stage.json("fits.json", &out.fits)?;
+    stage.json("runs.json", &out.points)?;
     // summary.csv: one row per (rule, N), mean and sd of every quantity.
     let mut csv = String::from(
         "scaling,neurons,afferent_per_sign,motor_per_sign,recurrent_decoder_norm,runs,fell_spiking_fraction,fell_rate_fraction",
@@ -708,7 +765,7 @@ fn write_folder(
         }
         csv.push('\n');
     }
-    write_bytes(&dir.join("summary.csv"), csv.as_bytes())?;
+    stage.text("summary.csv", &csv)?;
     let mut runs = String::from(
         "scaling,neurons,seed_index,seed,fell_rate,fell_spiking,theta_rms_diff_deg,rmsd_deg_rate,\
          rmsd_deg_spiking,xhat_error_norm,xhat_error_first,torque_rms_error_nm,rate_hz_afferent,\
@@ -740,17 +797,17 @@ fn write_folder(
             p.heap_peak_mb
         );
     }
-    write_bytes(&dir.join("runs.csv"), runs.as_bytes())?;
+    stage.text("runs.csv", &runs)?;
     // Arrays [rule, N] of the means, plus the grid.
     let (nr, nn) = (cfg.rules.len(), cfg.neurons.len());
     let neurons: Vec<f64> = cfg.neurons.iter().map(|&n| n as f64).collect();
-    let mut arrays = vec![write_array(
-        dir,
+    write_array(
+        stage,
         "neurons.npy".into(),
         vec![nn as u64],
         &neurons,
         "recurrent sizes N of the grid".into(),
-    )?];
+    )?;
     for (key, label, _) in QUANTITIES {
         let mut data = vec![f64::NAN; nr * nn];
         for row in &out.rows {
@@ -758,8 +815,8 @@ fn write_folder(
                 data[row.rule * nn + i] = row.mean[*key];
             }
         }
-        arrays.push(write_array(
-            dir,
+        write_array(
+            stage,
             format!("{key}.npy"),
             vec![nr as u64, nn as u64],
             &data,
@@ -767,13 +824,13 @@ fn write_folder(
                 "{label}: mean over seeds, [rule, N] (rules in config order: {}); NaN where no run counts",
                 cfg.rules.iter().map(|r| r.label()).collect::<Vec<_>>().join(", ")
             ),
-        )?);
+        )?;
     }
-    manifest.arrays = arrays;
     if !cfg.output.no_figures {
         figure(dir, cfg, out)?;
+        stage.record_figure("scaling");
     }
-    manifest.finish(dir, out.wall_s)
+    Ok(())
 }
 
 fn figure(dir: &Path, cfg: &ScalingConfig, out: &ScalingOutput) -> Result<()> {

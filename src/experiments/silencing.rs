@@ -25,17 +25,18 @@
 
 use super::compare::ComparisonConfig;
 use super::mix_seed;
-use super::scaling::StudyOutput;
+use super::run_folder::Stage;
+use super::runner::{Experiment, PointSpec};
+use super::scaling::{StudyOutput, StudyPrep};
 use super::study::{
-    fingerprint, load_study, parse_study, resolved, run_queue, start_manifest, study_experiment,
-    write_array, write_json, write_tally, Study, StudyRun,
+    load_study, parse_study, resolved, run_study, study_experiment, study_identity, write_array,
+    write_tally, Shared, Study,
 };
 use super::sweep::Setup;
 use crate::analysis::stats;
-use crate::config::{ControlSection, PlantSection, SimSection};
+use crate::config::{replay_of, ControlSection, Kind, PlantSection, Replay, SimSection};
 use crate::control::lqg::LqgDesign;
 use crate::error::{Result, SpindleError};
-use crate::export::atomic::write_bytes;
 use crate::export::figures::{save, Figure, Legend, Panel, Series, Style};
 use crate::network::compile::{compile_controller, LAYER_RECURRENT};
 use crate::network::controller::{SpikingController, SpikingOptions};
@@ -57,8 +58,6 @@ pub const SILENCING_VERSION: u32 = 1;
 #[serde(deny_unknown_fields)]
 pub struct SilencingConfig {
     pub version: u32,
-    /// Must be `"silencing"`.
-    pub study: String,
     pub name: String,
     #[serde(default)]
     pub description: String,
@@ -98,8 +97,21 @@ pub fn load_silencing(path: &Path) -> Result<SilencingConfig> {
 }
 
 impl Study for SilencingConfig {
-    const KIND: &'static str = "silencing";
+    const KIND: Kind = Kind::Silencing;
     const VERSION: u32 = SILENCING_VERSION;
+    fn shared(&self) -> Shared<'_> {
+        Shared {
+            version: self.version,
+            name: &self.name,
+            description: &self.description,
+            network: &self.network,
+            sigma: self.sigma,
+            seed: self.seed,
+            plant: &self.plant,
+            control: &self.control,
+            sim: &self.sim,
+        }
+    }
     fn set_base(&mut self, base: ComparisonConfig) {
         self.base = Some(base);
     }
@@ -173,12 +185,12 @@ impl SilencingConfig {
         Ok(spec)
     }
 
-    fn fingerprint(&self) -> Result<String> {
-        let mut c = self.clone();
-        c.name = String::new();
-        c.description = String::new();
-        c.output = StudyOutput::default();
-        fingerprint(&c)
+    /// What the points depend on (see [`study_identity`]): the fits' ranges, the output
+    /// options, the name and the description are left out.
+    pub fn identity(&self) -> Result<serde_json::Value> {
+        study_identity(self, self.base()?, |c| {
+            c.output = StudyOutput::default();
+        })
     }
 }
 
@@ -473,74 +485,111 @@ fn summarise(cfg: &SilencingConfig, points: &[SilencingPoint]) -> Vec<SilencingR
         .collect()
 }
 
+impl SilencingConfig {
+    /// Every (fraction index, seed index) point, fraction major.
+    pub fn points(&self) -> Vec<(usize, usize)> {
+        (0..self.fractions.len())
+            .flat_map(|f| (0..self.seeds as usize).map(move |j| (f, j)))
+            .collect()
+    }
+}
+
+impl Experiment for SilencingConfig {
+    type Point = SilencingPoint;
+    type Prepared = StudyPrep;
+    type Output = SilencingOutput;
+
+    fn kind(&self) -> Kind {
+        Kind::Silencing
+    }
+    fn name(&self) -> &str {
+        &self.name
+    }
+    fn seed(&self) -> u64 {
+        self.seed
+    }
+    fn identity(&self) -> Result<serde_json::Value> {
+        SilencingConfig::identity(self)
+    }
+    fn replay(&self) -> Result<Replay> {
+        replay_of(Kind::Silencing, self, &self.base()?.recorded_files)
+    }
+    fn config_json(&self) -> serde_json::Value {
+        serde_json::to_value(self).unwrap_or_default()
+    }
+    fn prepare(&self) -> Result<StudyPrep> {
+        StudyPrep::new(&self.experiment()?, self.sigma)
+    }
+    fn points(&self, _: &StudyPrep) -> Vec<PointSpec> {
+        let sim_s = self.sim.warmup_s + self.sim.duration_s;
+        let cost = self
+            .spec_for(0)
+            .map_or(1.0, |s| sim_s * super::spiking_half::cost_per_sim_s(&s));
+        SilencingConfig::points(self)
+            .into_iter()
+            .map(|(f, j)| PointSpec {
+                key: format!("f{f:02}_s{j:03}"),
+                cost_s: cost,
+            })
+            .collect()
+    }
+    fn compute(&self, prep: &StudyPrep, k: usize) -> Result<SilencingPoint> {
+        let (f, j) = SilencingConfig::points(self)[k];
+        silencing_point(self, &prep.setup, &prep.design, f, j).map(|(p, _)| p)
+    }
+    fn describe(&self, p: &SilencingPoint) -> Option<String> {
+        Some(format!(
+            "  {:.0} % silenced, seed {}: {}, survivors {:.2} → {:.2} Hz",
+            100.0 * p.fraction,
+            p.seed_index,
+            if p.fell_spiking { "FELL" } else { "upright" },
+            p.survivor_rate_before_hz,
+            p.survivor_rate_after_hz
+        ))
+    }
+    fn summarise(&self, prep: &StudyPrep, points: Vec<SilencingPoint>, computed: usize) -> Result<SilencingOutput> {
+        let rows = summarise(self, &points);
+        // Fractions in increasing order for the two headline numbers.
+        let mut by_fraction: Vec<&SilencingRow> = rows.iter().collect();
+        by_fraction.sort_by(|a, b| a.fraction.total_cmp(&b.fraction));
+        let first_fall_fraction = by_fraction
+            .iter()
+            .find(|r| r.fell_fraction > 0.0)
+            .map(|r| r.fraction);
+        let largest_upright_fraction = by_fraction
+            .iter()
+            .filter(|r| r.fell_fraction == 0.0)
+            .filter(|r| first_fall_fraction.is_none_or(|f| r.fraction < f))
+            .map(|r| r.fraction)
+            .next_back();
+        Ok(SilencingOutput {
+            points,
+            rows,
+            largest_upright_fraction,
+            first_fall_fraction,
+            computed,
+            wall_s: prep.started.elapsed().as_secs_f64(),
+        })
+    }
+    fn write(&self, _: &StudyPrep, out: &SilencingOutput, stage: &mut Stage) -> Result<()> {
+        write_folder(stage, self, out)
+    }
+}
+
 /// Runs (or resumes) the study and, if `out` is given, writes its run folder there.
 pub fn run_silencing(
     cfg: &SilencingConfig,
     out: Option<&Path>,
     progress: &(dyn Fn(&str) + Sync),
 ) -> Result<SilencingOutput> {
-    let run = StudyRun::start(cfg.sigma, out, || cfg.experiment(), || cfg.fingerprint())?;
-    let items: Vec<(usize, usize)> = (0..cfg.fractions.len())
-        .flat_map(|f| (0..cfg.seeds as usize).map(move |j| (f, j)))
-        .collect();
-    let order: Vec<usize> = (0..items.len()).collect();
-    let computed = std::sync::atomic::AtomicUsize::new(0);
-    let total = items.len();
-    let points = run_queue(&items, &order, |&(f, j)| {
-        let key = format!("f{f:02}_s{j:03}");
-        let (p, fresh) = run.point(&key, || {
-            silencing_point(cfg, &run.setup, &run.design, f, j).map(|(p, _)| p)
-        })?;
-        if !fresh {
-            return Ok(p);
-        }
-        let k = computed.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
-        progress(&format!(
-            "  [{k}/{total} computed] {:.0} % silenced, seed {j}: {}, survivors {:.2} → {:.2} Hz",
-            100.0 * p.fraction,
-            if p.fell_spiking { "FELL" } else { "upright" },
-            p.survivor_rate_before_hz,
-            p.survivor_rate_after_hz
-        ));
-        Ok(p)
-    })?;
-    let rows = summarise(cfg, &points);
-    // Fractions in increasing order for the two headline numbers.
-    let mut by_fraction: Vec<&SilencingRow> = rows.iter().collect();
-    by_fraction.sort_by(|a, b| a.fraction.total_cmp(&b.fraction));
-    let first_fall_fraction = by_fraction
-        .iter()
-        .find(|r| r.fell_fraction > 0.0)
-        .map(|r| r.fraction);
-    let largest_upright_fraction = by_fraction
-        .iter()
-        .filter(|r| r.fell_fraction == 0.0)
-        .filter(|r| first_fall_fraction.is_none_or(|f| r.fraction < f))
-        .map(|r| r.fraction)
-        .next_back();
-    let output = SilencingOutput {
-        points,
-        rows,
-        largest_upright_fraction,
-        first_fall_fraction,
-        computed: computed.into_inner(),
-        wall_s: run.wall_s(),
-    };
-    run.write_results(out, |tmp, started_utc| {
-        write_folder(tmp, cfg, &output, started_utc)
-    })?;
-    Ok(output)
+    run_study(cfg, out, progress)
 }
 
-fn write_folder(
-    dir: &Path,
-    cfg: &SilencingConfig,
-    out: &SilencingOutput,
-    started_utc: &str,
-) -> Result<()> {
-    let mut manifest = start_manifest(dir, cfg, &cfg.name, cfg.seed, started_utc)?;
-    write_json(dir, "summary.json", &out.rows)?;
-    write_json(dir, "runs.json", &out.points)?;
+fn write_folder(stage: &mut Stage, cfg: &SilencingConfig, out: &SilencingOutput) -> Result<()> {
+    let dir_buf = stage.dir().to_path_buf();
+    let dir = dir_buf.as_path();
+    stage.json("summary.json", &out.rows)?;
+    stage.json("runs.json", &out.points)?;
     let report = serde_json::json!({
         "experiment": cfg.name,
         "neurons": cfg.neurons,
@@ -550,7 +599,7 @@ fn write_folder(
         "first_fall_fraction": out.first_fall_fraction,
         "wall_s": out.wall_s,
     });
-    write_json(dir, "report.json", &report)?;
+    stage.json("report.json", &report)?;
     let mut csv = String::from(
         "fraction,runs,fell_fraction,fell_rate_fraction,rmsd_after_deg_spiking,rmsd_after_deg_spiking_sd,\
          rmsd_after_deg_rate,theta_diff_after_deg,theta_diff_after_deg_sd,survivor_rate_before_hz,\
@@ -580,7 +629,7 @@ fn write_folder(
             r.motor_rate_after_hz
         );
     }
-    write_bytes(&dir.join("summary.csv"), csv.as_bytes())?;
+    stage.text("summary.csv", &csv)?;
     let fr: Vec<f64> = out.rows.iter().map(|r| r.fraction).collect();
     type Column = (&'static str, fn(&SilencingRow) -> f64, &'static str);
     let cols: [Column; 4] = [
@@ -605,28 +654,28 @@ fn write_folder(
             "surviving recurrent neurons' mean rate after silencing (Hz)",
         ),
     ];
-    let mut arrays = vec![write_array(
-        dir,
+    write_array(
+        stage,
         "fractions.npy".into(),
         vec![fr.len() as u64],
         &fr,
         "silenced fraction of the recurrent layer".into(),
-    )?];
+    )?;
     for (file, g, what) in cols {
         let v: Vec<f64> = out.rows.iter().map(g).collect();
-        arrays.push(write_array(
-            dir,
+        write_array(
+            stage,
             file.into(),
             vec![v.len() as u64],
             &v,
             format!("{what}, per fraction (fractions.npy order)"),
-        )?);
+        )?;
     }
-    manifest.arrays = arrays;
     if !cfg.output.no_figures {
         figure(dir, cfg, out)?;
+        stage.record_figure("silencing");
     }
-    manifest.finish(dir, out.wall_s)
+    Ok(())
 }
 
 fn figure(dir: &Path, cfg: &SilencingConfig, out: &SilencingOutput) -> Result<()> {

@@ -3,49 +3,33 @@
 //! same noise (the noise stream depends on the grid position only), summarised per σ in the
 //! same rows as the rate runs.
 
-use super::compare::resolve_network;
-use super::store::PointStore;
 use super::sweep::{aggregate, run_point_with, RunResult, Setup, SigmaRow};
 use crate::config::ExperimentConfig;
-use crate::error::Result;
+use crate::control::lqg::LqgDesign;
+use crate::error::{Result, SpindleError};
 use crate::network::compile::compile_controller;
 use crate::network::controller::{SpikingController, SpikingOptions};
 use crate::network::spec::NetworkSpec;
-use rayon::prelude::*;
-use serde::Serialize;
-use std::path::Path;
 
-/// The spiking runs of a sweep, summarised like the rate runs.
-#[derive(Clone, Debug, Serialize)]
-pub struct SpikingHalf {
-    pub network: String,
-    pub recurrent_neurons: usize,
-    /// Rows for the σ that were run (grid order).
-    pub rows: Vec<SigmaRow>,
-    /// Smallest σ at which a spiking run fell.
-    pub first_fall_sigma: Option<f64>,
-    /// Largest mean RMSD (deg) at a σ where no spiking run fell.
-    pub largest_controlled_rmsd_deg: Option<f64>,
-    /// Same-noise example: σ, and the balance-angle traces (rad) of the rate and the spiking
-    /// run at that σ with seed 0 (the upright spiking run nearest the rate example σ).
-    pub example_sigma: Option<f64>,
-    #[serde(skip)]
-    pub example_traces: Option<(Vec<f64>, Vec<f64>)>,
-    #[serde(skip)]
-    pub runs: Vec<RunResult>,
-}
+pub use super::sweep::SpikingHalf;
 
-/// The network spec a `[spiking]` section names (paths were resolved by the loader).
+/// The network spec a `[spiking]` section names (resolved when the config was loaded).
 pub fn spec_of(cfg: &ExperimentConfig) -> Result<Option<NetworkSpec>> {
     let Some(sp) = &cfg.spiking else {
         return Ok(None);
     };
-    let mut spec = resolve_network(&sp.network, None)?;
-    if let Some(n) = sp.neurons {
-        spec.recurrent.neurons = n;
-        spec.validate()?;
-    }
+    let spec = sp.spec.clone().ok_or_else(|| {
+        SpindleError::invalid("spiking.network", &sp.network, "was not resolved when the config was loaded")
+    })?;
     Ok(Some(spec))
+}
+
+/// Estimated core-seconds of one spiking closed loop per simulated second: measured on this
+/// engine at ≈ 2.3 s per simulated s for the bicycle network (N = 200 at resolution 0.002)
+/// and ≈ 0.01 s for the CIP default network at N = 1000; scaled by N over the resolution.
+pub fn cost_per_sim_s(spec: &NetworkSpec) -> f64 {
+    let n = spec.recurrent.neurons as f64;
+    (2.3 * (n / 200.0) * (0.002 / spec.recurrent.resolution.max(1e-9)).sqrt()).clamp(1e-3, 1e6)
 }
 
 /// The (σ index, seed index) points of the spiking half, grid order.
@@ -62,48 +46,36 @@ pub fn points(cfg: &ExperimentConfig) -> Vec<(usize, usize)> {
         .collect()
 }
 
-/// Runs the spiking half (None without a `[spiking]` section), in parallel, results in grid
-/// order whatever the thread count.
-pub fn run(
+/// Runs one spiking point on exactly the rate point's noise.
+pub fn run_point(
     cfg: &ExperimentConfig,
     setup: &Setup,
+    design: &LqgDesign,
+    spec: &NetworkSpec,
+    i: usize,
+    k: usize,
+    sigma: f64,
+) -> Result<RunResult> {
+    let dt = setup.loop_spec.dt_s;
+    let net = compile_controller(design, dt, &setup.target, spec)?;
+    let opts = SpikingOptions {
+        stats_from_s: setup.loop_spec.warmup_s,
+        raster_window_s: None,
+        silencing: None,
+    };
+    let ctl = SpikingController::new(net, dt, opts)?;
+    run_point_with(cfg, setup, design, i, k, sigma, ctl)
+}
+
+/// Summarises the spiking runs (grid order) beside the rate runs.
+pub fn summarise(
+    spec: &NetworkSpec,
+    sigmas: &[f64],
+    runs: Vec<RunResult>,
     rate_runs: &[RunResult],
     example_sigma: f64,
-    out: Option<&Path>,
-    progress: &(dyn Fn() + Sync),
-) -> Result<Option<SpikingHalf>> {
-    let Some(spec) = spec_of(cfg)? else {
-        return Ok(None);
-    };
-    // Finished points are kept in `<out>/points_spiking`, so a rerun resumes.
-    let store = out.map(|o| PointStore::open_spiking(o, cfg)).transpose()?;
-    let sigmas = cfg.sigma_grid();
-    let pts = points(cfg);
-    let dt = setup.loop_spec.dt_s;
-    let runs: Vec<RunResult> = pts
-        .par_iter()
-        .map(|&(i, k)| {
-            if let Some(done) = store.as_ref().map(|s| s.load(i, k)).transpose()?.flatten() {
-                progress();
-                return Ok(done);
-            }
-            let design = setup.design(cfg, sigmas[i])?;
-            let net = compile_controller(&design, dt, &setup.target, &spec)?;
-            let opts = SpikingOptions {
-                stats_from_s: setup.loop_spec.warmup_s,
-                raster_window_s: None,
-                silencing: None,
-            };
-            let ctl = SpikingController::new(net, dt, opts)?;
-            let r = run_point_with(cfg, setup, &design, i, k, sigmas[i], ctl)?;
-            if let Some(s) = &store {
-                s.save(&r)?;
-            }
-            progress();
-            Ok(r)
-        })
-        .collect::<Result<_>>()?;
-    let rows: Vec<SigmaRow> = aggregate(&sigmas, &runs)
+) -> SpikingHalf {
+    let rows: Vec<SigmaRow> = aggregate(sigmas, &runs)
         .into_iter()
         .filter(|r| r.runs > 0)
         .collect();
@@ -126,7 +98,7 @@ pub fn run(
                 .find(|r| r.sigma_index == s.sigma_index && r.seed_index == 0)
                 .map(|r| (s.sigma, (r.theta.clone(), s.theta.clone())))
         });
-    Ok(Some(SpikingHalf {
+    SpikingHalf {
         network: spec.name.clone(),
         recurrent_neurons: spec.recurrent.neurons,
         rows,
@@ -135,5 +107,5 @@ pub fn run(
         example_sigma: example.as_ref().map(|e| e.0),
         example_traces: example.map(|e| e.1),
         runs,
-    }))
+    }
 }

@@ -1,7 +1,6 @@
 //! The σ × seed sweep of a balance experiment (any plant) with the rate controller.
 
 use super::mix_seed;
-use super::store::{PointStore, Shard};
 use crate::analysis::stats;
 use crate::config::ExperimentConfig;
 use crate::control::lqg::{LqgDesign, LqgSpec};
@@ -108,6 +107,14 @@ impl Setup {
                 shared_variance: cfg.control.shared_variance,
             },
         )
+        .map_err(|e| {
+            e.context(format!(
+                "LQG design for plant {} at control.dt_s = {} s, sigma = {sigma:e}, control.x_max of length {}",
+                self.plant.name(),
+                cfg.control.dt_s,
+                cfg.control.x_max.len()
+            ))
+        })
     }
 }
 
@@ -139,7 +146,7 @@ pub struct RunResult {
     pub estimation_error_rms: Vec<f64>,
     pub samples: usize,
     pub ode_steps: u64,
-    #[serde(skip)]
+    /// The balance-angle trace (rad), one sample per control period after the warm-up.
     pub theta: Vec<f64>,
 }
 
@@ -329,6 +336,7 @@ pub fn aggregate(sigmas: &[f64], runs: &[RunResult]) -> Vec<SigmaRow> {
 }
 
 /// The whole sweep, in grid order (σ major, seed minor).
+#[derive(Clone, Debug)]
 pub struct SweepOutput {
     pub sigmas: Vec<f64>,
     /// Every point available (all of them unless a shard left some to others).
@@ -348,72 +356,104 @@ impl SweepOutput {
     }
 }
 
-/// Runs every (σ, seed) point in parallel on the current rayon pool. `progress` is called
-/// once per finished point.
+impl SweepOutput {
+    /// The output of a complete grid of runs (grid order).
+    pub fn new(sigmas: Vec<f64>, runs: Vec<RunResult>) -> Self {
+        let total_points = runs.len();
+        SweepOutput {
+            rows: aggregate(&sigmas, &runs),
+            sigmas,
+            runs,
+            total_points,
+            computed: total_points,
+        }
+    }
+}
+
+/// Runs every (σ, seed) point in parallel on the current rayon pool, in memory (the run
+/// folder harness is [`super::runner`]). `progress` is called once per finished point.
 pub fn run_sweep(
     cfg: &ExperimentConfig,
     setup: &Setup,
     progress: &(dyn Fn() + Sync),
-) -> Result<SweepOutput> {
-    run_sweep_stored(cfg, setup, progress, None, Shard::ALL)
-}
-
-/// As [`run_sweep`], reusing points already stored in `run_dir/points`, saving each new one
-/// as soon as it is done, and computing only the points of `shard`. The store is opened only
-/// after every design has succeeded, so a bad config leaves nothing on disk.
-pub fn run_sweep_stored(
-    cfg: &ExperimentConfig,
-    setup: &Setup,
-    progress: &(dyn Fn() + Sync),
-    run_dir: Option<&std::path::Path>,
-    shard: Shard,
 ) -> Result<SweepOutput> {
     let sigmas = cfg.sigma_grid();
     let designs: Vec<LqgDesign> = sigmas
         .iter()
         .map(|&s| setup.design(cfg, s))
         .collect::<Result<_>>()?;
-    let store = run_dir.map(|d| PointStore::open(d, cfg)).transpose()?;
-    let store = store.as_ref();
     let seeds = cfg.sweep.seeds as usize;
     let points: Vec<(usize, usize)> = (0..sigmas.len())
         .flat_map(|i| (0..seeds).map(move |j| (i, j)))
         .collect();
-    let computed = std::sync::atomic::AtomicUsize::new(0);
-    let found: Vec<Option<RunResult>> = points
+    let runs: Vec<RunResult> = points
         .par_iter()
-        .enumerate()
-        .map(|(k, &(i, j))| {
-            if let Some(r) = store.map(|s| s.load(i, j)).transpose()?.flatten() {
-                progress();
-                return Ok(Some(r));
-            }
-            if !shard.owns(k) {
-                return Ok(None);
-            }
-            let r = run_point(cfg, setup, &designs[i], i, j, sigmas[i])?;
-            if let Some(s) = store {
-                s.save(&r)?;
-            }
-            computed.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        .map(|&(i, j)| {
+            let r = run_point(cfg, setup, &designs[i], i, j, sigmas[i]);
             progress();
-            Ok(Some(r))
+            r
         })
         .collect::<Result<_>>()?;
-    let runs: Vec<RunResult> = found.into_iter().flatten().collect();
-    let complete = runs.len() == points.len();
-    let rows = if complete {
-        aggregate(&sigmas, &runs)
-    } else {
-        Vec::new()
-    };
-    Ok(SweepOutput {
-        sigmas,
-        runs,
-        rows,
-        total_points: points.len(),
-        computed: computed.into_inner(),
-    })
+    Ok(SweepOutput::new(sigmas, runs))
+}
+
+/// The headline numbers of a balance run.
+#[derive(Clone, Debug, Serialize)]
+pub struct BalanceReport {
+    pub experiment: String,
+    pub plant: String,
+    /// Joint checked against its limits (CIP `theta`, bicycle `delta`).
+    pub limit_joint: String,
+    /// The limit joint's interval (CIP: critical interval; bicycle: ± critical steer angle).
+    pub limit_interval_rad: (f64, f64),
+    /// Smallest σ at which some seed left the limit interval (CIP: the CoG left the AoS).
+    pub critical_sigma: Option<f64>,
+    /// Mean RMSD about the run mean at the critical σ (deg).
+    pub rmsd_deg_at_critical: Option<f64>,
+    /// σ of the PSD and trace panels (the paper's "V").
+    pub example_sigma: f64,
+    pub rmsd_deg_at_example: f64,
+    /// Frequency of the PSD maximum above 0.05 Hz at the example σ (Hz).
+    pub psd_peak_hz: Option<f64>,
+    /// Mean frequency of the PSD, ∫f P df / ∫P df, a standard posturography measure (Hz).
+    pub psd_mean_frequency_hz: Option<f64>,
+    /// Smallest σ at which a run fell.
+    pub first_fall_sigma: Option<f64>,
+    pub rows: Vec<SigmaRow>,
+    pub wall_s: f64,
+    pub started_utc: String,
+    /// Points computed by this invocation (the others were resumed from `points/`).
+    pub points_computed: usize,
+    /// The spiking controller on the same noise (`[spiking]` in the config).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub spiking: Option<SpikingHalf>,
+    #[serde(skip)]
+    pub psd: Option<crate::analysis::psd::Psd>,
+    #[serde(skip)]
+    pub example_trace: Vec<f64>,
+    /// Every run, for the writers.
+    #[serde(skip)]
+    pub sweep: Option<SweepOutput>,
+}
+
+/// The spiking runs of a sweep, summarised like the rate runs.
+#[derive(Clone, Debug, Serialize)]
+pub struct SpikingHalf {
+    pub network: String,
+    pub recurrent_neurons: usize,
+    /// Rows for the σ that were run (grid order).
+    pub rows: Vec<SigmaRow>,
+    /// Smallest σ at which a spiking run fell.
+    pub first_fall_sigma: Option<f64>,
+    /// Largest mean RMSD (deg) at a σ where no spiking run fell.
+    pub largest_controlled_rmsd_deg: Option<f64>,
+    /// Same-noise example: σ, and the balance-angle traces (rad) of the rate and the spiking
+    /// run at that σ with seed 0 (the upright spiking run nearest the rate example σ).
+    pub example_sigma: Option<f64>,
+    #[serde(skip)]
+    pub example_traces: Option<(Vec<f64>, Vec<f64>)>,
+    #[serde(skip)]
+    pub runs: Vec<RunResult>,
 }
 
 /// serde adaptor: a u64 as a decimal string.

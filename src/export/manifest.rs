@@ -1,6 +1,8 @@
 //! `manifest.json`: what a run folder holds and how it was made — the resolved config, seed,
-//! crate version, git commit when known, start and end time, wall seconds, and every array
-//! with its dtype and shape, so a reader never has to guess.
+//! the experiment's identity hash, crate version, the git commit the binary was built from
+//! (recorded at build time, when the build had git), start and end time, wall seconds, every
+//! array with its dtype and shape, and every other file spindle wrote, so a reader never has
+//! to guess and `--force` knows what it may remove.
 
 use crate::error::{Result, SpindleError};
 use crate::export::atomic::write_bytes;
@@ -24,71 +26,65 @@ pub struct ArrayEntry {
 pub struct Manifest {
     pub tool: &'static str,
     pub version: &'static str,
-    pub git_commit: Option<String>,
+    pub git_commit: Option<&'static str>,
     pub experiment: String,
+    /// `sweep`, `comparison`, `scaling` or `silencing`.
+    pub kind: String,
+    /// SHA-256 of the experiment's resolved content: equal hashes, interchangeable points.
+    pub identity_hash: String,
     pub seed: u64,
     pub started_utc: String,
     pub finished_utc: String,
     pub wall_s: f64,
     pub threads: usize,
+    /// Points computed by the invocation that completed the folder (the rest were resumed).
+    pub points_computed: usize,
+    pub points_total: usize,
     pub config: serde_json::Value,
     pub arrays: Vec<ArrayEntry>,
-    /// Every other file (tables, figures), by name.
+    /// Every other file (tables, figures), by name; `manifest.json` last.
     pub files: Vec<String>,
+    /// Folders spindle owns in the run folder (point store, marker).
+    pub spindle_files: Vec<String>,
 }
 
+/// The commit the binary was built from, when the build could ask git (`build.rs`).
+pub const GIT_COMMIT: Option<&str> = option_env!("SPINDLE_GIT_COMMIT");
+
 impl Manifest {
-    /// Starts a manifest; `finish` fills the end time and the file list.
-    pub fn start(experiment: &str, seed: u64, config: serde_json::Value) -> Self {
+    /// A manifest whose file lists the run folder fills when it completes.
+    pub fn new(experiment: &str, kind: &str, seed: u64, config: serde_json::Value) -> Self {
         Manifest {
             tool: "spindle",
             version: env!("CARGO_PKG_VERSION"),
-            git_commit: git_commit(),
+            git_commit: GIT_COMMIT.filter(|c| c.len() == 40),
             experiment: experiment.to_string(),
+            kind: kind.to_string(),
+            identity_hash: String::new(),
             seed,
             started_utc: utc_now(),
             finished_utc: String::new(),
             wall_s: 0.0,
             threads: rayon::current_num_threads(),
+            points_computed: 0,
+            points_total: 0,
             config,
             arrays: Vec::new(),
             files: Vec::new(),
+            spindle_files: Vec::new(),
         }
     }
 
-    /// Lists the folder's other files, stamps the end time and writes `manifest.json`.
-    pub fn finish(mut self, dir: &Path, wall_s: f64) -> Result<()> {
-        let mut files: Vec<String> = std::fs::read_dir(dir)
-            .map_err(|e| SpindleError::io(dir, e))?
-            .filter_map(|e| e.ok())
-            .map(|e| e.file_name().to_string_lossy().into_owned())
-            .filter(|n| !n.starts_with('.') && !self.arrays.iter().any(|a| &a.file == n))
-            .collect();
-        files.sort();
-        files.push("manifest.json".into());
-        self.files = files;
+    /// Stamps the end time and writes the manifest to `path`.
+    pub fn write(mut self, path: &Path) -> Result<()> {
         self.finished_utc = utc_now();
-        self.wall_s = wall_s;
         let text = serde_json::to_string_pretty(&self)
             .map_err(|e| SpindleError::Usage(format!("cannot serialise manifest: {e}")))?;
-        write_bytes(&dir.join("manifest.json"), text.as_bytes())
+        write_bytes(path, text.as_bytes())
     }
 }
 
-fn utc_now() -> String {
+/// Now, as RFC 3339 UTC seconds.
+pub fn utc_now() -> String {
     humantime::format_rfc3339_seconds(SystemTime::now()).to_string()
-}
-
-/// The commit of the working tree the binary runs in, if git is there to ask.
-pub fn git_commit() -> Option<String> {
-    let out = std::process::Command::new("git")
-        .args(["rev-parse", "HEAD"])
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .ok()?;
-    if !out.status.success() {
-        return None;
-    }
-    let s = String::from_utf8(out.stdout).ok()?.trim().to_string();
-    (s.len() == 40).then_some(s)
 }

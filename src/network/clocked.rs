@@ -13,7 +13,7 @@ use crate::error::{Result, SpindleError};
 use crate::record::spikes::SpikeRecorder;
 
 /// What the clocked simulation cost so far.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, serde::Deserialize)]
 pub struct ClockedStats {
     pub steps: u64,
     pub spikes: u64,

@@ -11,7 +11,7 @@ use nalgebra::DVector;
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::clocked::{ClockedSim, ClockedStats};
 use super::compile::{CompiledController, LAYER_RECURRENT};
@@ -45,14 +45,14 @@ impl Engine {
 }
 
 /// What the engine cost, whichever mode ran.
-#[derive(Debug, Clone, Copy, Serialize)]
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
 pub enum EngineStats {
     Event(EventStats),
     Clocked(ClockedStats),
 }
 
 /// Silencing a fraction of the recurrent layer from a given time on.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Silencing {
     pub at_s: f64,
     /// Fraction of recurrent neurons silenced, in [0, 1].

@@ -44,7 +44,7 @@ use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 
 use nalgebra::{DMatrix, DVector};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::latent::{check_input, furthest_above_scan, LatentNetwork, LatentState, Propagator};
 use crate::error::{Result, SpindleError};
@@ -90,7 +90,7 @@ impl Default for EventOptions {
 }
 
 /// What the simulation cost so far.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct EventStats {
     /// Spikes fired.
     pub spikes: u64,

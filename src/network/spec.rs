@@ -373,7 +373,15 @@ impl NetworkSpec {
             .iter()
             .find(|(n, _)| *n == name)
             .ok_or_else(|| {
-                SpindleError::invalid("network", name, "shipped networks: small, default, large")
+                let names: Vec<&str> = SHIPPED_NETWORKS.iter().map(|(n, _)| *n).collect();
+                SpindleError::invalid(
+                    "network",
+                    name,
+                    format!(
+                        "shipped networks: {}; a file is named by its path ending in .toml",
+                        names.join(", ")
+                    ),
+                )
             })?;
         Self::parse(text, &format!("networks/{name}.toml (shipped)"))
     }

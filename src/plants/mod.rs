@@ -141,6 +141,19 @@ pub enum AnyPlant {
     Sdp(Box<sdp::Sdp>),
 }
 
+impl AnyPlant {
+    /// The validated parameter values, as JSON (what an experiment's identity holds instead
+    /// of the parameter file's path).
+    pub fn params_json(&self) -> serde_json::Value {
+        let v = match self {
+            AnyPlant::Cip(p) => serde_json::to_value(p.params()),
+            AnyPlant::Bdp(p) => serde_json::to_value(p.params()),
+            AnyPlant::Sdp(p) => serde_json::to_value(p.params()),
+        };
+        v.unwrap_or(serde_json::Value::Null)
+    }
+}
+
 macro_rules! dispatch {
     ($self:ident, $p:ident => $e:expr) => {
         match $self {

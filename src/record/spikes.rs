@@ -5,7 +5,7 @@
 ///
 /// Counting costs one add per spike; storing times costs 13 bytes per spike. Use
 /// [`SpikeRecorder::counts_only`] for long runs where only the cost matters.
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SpikeRecorder {
     store: bool,
     times_s: Vec<f64>,
