@@ -1,9 +1,11 @@
 //! The `spindle` command line: parse, load config, call the library, print.
 
 use clap::{Parser, Subcommand, ValueEnum};
-use spindle::config::{ExperimentConfig, DEFAULT_EXPERIMENT};
+use spindle::config::DEFAULT_EXPERIMENT;
 use spindle::error::{Result, SpindleError};
-use spindle::experiments::{balance, compare, scaling, silencing, study};
+use spindle::experiments::dispatch::{self, AnyConfig, Source};
+use spindle::experiments::runner::{self, Progress, RunOptions, Shard};
+use spindle::experiments::study;
 use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -27,30 +29,49 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Run an experiment (default: the embedded short spiking-vs-rate comparison) and print a
-    /// summary. Sigma sweeps (Fig. 2/4) and comparisons are told apart by their content.
+    /// summary. The config's top-level `kind` says what it is (sweep, comparison, scaling,
+    /// silencing).
     Run {
-        /// Experiment file (TOML, version 1). Without it the embedded default runs.
+        /// Experiment file (TOML). Without it the embedded default runs.
         experiment: Option<PathBuf>,
-        /// Output folder (default: out/<experiment name>). Written under a temporary name
-        /// and renamed when complete.
+        /// Run folder (default: out/<experiment name>). Absent: created. A run folder of the
+        /// same experiment: resumed. Of another experiment: refused (see --force). Any other
+        /// non-empty folder: refused, untouched.
         #[arg(long)]
         out: Option<PathBuf>,
-        /// Worker threads for the sweep (default: all cores). Results do not depend on it.
+        /// Replace a run folder of another experiment, removing only what spindle wrote there.
+        #[arg(long)]
+        force: bool,
+        /// Worker threads (default: all cores). Results do not depend on it.
         #[arg(long)]
         threads: Option<usize>,
-        /// Run only slice i of n of the grid (0-based, e.g. 0/4), saving its points in the
-        /// output folder; join the slices with `spindle merge`.
+        /// Run only the points that the cost-balanced plan assigns to shard i of n (0-based,
+        /// e.g. 0/4; see `spindle plan`), storing them in the run folder; join the shards
+        /// with `spindle merge`.
         #[arg(long)]
         shard: Option<String>,
     },
-    /// Join shard folders of one experiment into a run folder (default: the first folder).
+    /// Join the run folders of an experiment's shards into one run folder (default: the
+    /// first folder). Nothing is recomputed; missing points are named.
     Merge {
-        /// Shard output folders.
+        /// Shard run folders.
         #[arg(required = true)]
         dirs: Vec<PathBuf>,
         /// Folder to write the merged run to.
         #[arg(long)]
         out: Option<PathBuf>,
+    },
+    /// Show an experiment's points with their estimated costs and the cost-balanced
+    /// assignment to shards that `--shard i/n` follows.
+    Plan {
+        /// Experiment file (TOML).
+        experiment: PathBuf,
+        /// Number of shards.
+        #[arg(long, default_value_t = 1)]
+        shards: usize,
+        /// Print one JSON object instead of a table.
+        #[arg(long)]
+        json: bool,
     },
     /// List every shipped experiment with one line of description.
     List,
@@ -61,15 +82,16 @@ enum Command {
     Synth {
         /// Plant to synthesise for.
         plant: SynthPlant,
-        /// Control period dt (s).
-        #[arg(long, default_value_t = 0.01)]
-        dt_s: f64,
-        /// Noise scale σ ((rad/s²)², the variance of the pure sensory noise).
-        #[arg(long, default_value_t = 1.0)]
-        sigma: f64,
-        /// Forward speed for `whipple` (m/s).
-        #[arg(long, default_value_t = 5.0)]
-        speed_mps: f64,
+        /// Control period dt (s; default 0.01). Not for `whipple`.
+        #[arg(long)]
+        dt_s: Option<f64>,
+        /// Noise scale σ ((rad/s²)², the variance of the pure sensory noise; default 1). Not
+        /// for `whipple`.
+        #[arg(long)]
+        sigma: Option<f64>,
+        /// Forward speed for `whipple` (m/s; default 5).
+        #[arg(long)]
+        speed_mps: Option<f64>,
         /// Plant parameter file for `bdp` / `sdp` / `whipple` (default: the shipped one). With a
         /// file, `bdp` and `sdp` print the plant's linearisation only.
         #[arg(long)]
@@ -124,14 +146,20 @@ enum SynthPlant {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let outcome = match cli.command {
-        None => run_experiment(None, None, None, None),
+        None => run_experiment(None, None, false, None, None),
         Some(Command::Run {
             experiment,
             out,
+            force,
             threads,
             shard,
-        }) => run_experiment(experiment, out, threads, shard),
+        }) => run_experiment(experiment, out, force, threads, shard),
         Some(Command::Merge { dirs, out }) => merge(dirs, out),
+        Some(Command::Plan {
+            experiment,
+            shards,
+            json,
+        }) => plan(&experiment, shards, json),
         Some(Command::Synth {
             plant,
             dt_s,
@@ -158,321 +186,147 @@ fn main() -> ExitCode {
     }
 }
 
-fn load(experiment: Option<PathBuf>) -> Result<ExperimentConfig> {
-    match experiment {
-        Some(path) => ExperimentConfig::load(&path),
-        None => ExperimentConfig::parse(DEFAULT_EXPERIMENT, "embedded default"),
-    }
+/// Progress on stderr: a bar on a terminal, otherwise a plain line every tenth of the points
+/// and one per computed point that has something to say.
+fn progress_printer(total_hint: &str) -> (indicatif::ProgressBar, impl Fn(&Progress) + Sync) {
+    let bar = if std::io::stderr().is_terminal() {
+        let bar = indicatif::ProgressBar::new(0);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} points, ETA {eta}")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        bar
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    let plain = bar.is_hidden();
+    let b = bar.clone();
+    let _ = total_hint;
+    let tick = move |p: &Progress| {
+        b.set_length(p.total as u64);
+        b.set_position(p.done as u64);
+        if let Some(line) = &p.line {
+            b.suspend(|| eprintln!("  [{}/{}]{}", p.done, p.total, line.trim_start_matches(' ')));
+        } else if plain {
+            let tenth = |k: usize| k * 10 / p.total.max(1);
+            if tenth(p.done) != tenth(p.done - 1) || p.done == p.total {
+                eprintln!("  {}/{} points done", p.done, p.total);
+            }
+        }
+    };
+    (bar, tick)
 }
 
 fn run_experiment(
     experiment: Option<PathBuf>,
     out: Option<PathBuf>,
+    force: bool,
     threads: Option<usize>,
     shard: Option<String>,
 ) -> Result<()> {
-    let shard = match shard {
-        Some(text) => spindle::experiments::store::Shard::parse(&text)?,
-        None => spindle::experiments::store::Shard::ALL,
+    let shard = shard.as_deref().map(Shard::parse).transpose()?;
+    runner::thread_pool(threads)?;
+    let cfg = match &experiment {
+        Some(path) => AnyConfig::load(Source::Path(path))?,
+        None => AnyConfig::load(Source::Embedded)?,
     };
-    let text = match &experiment {
-        Some(path) => std::fs::read_to_string(path).map_err(|e| SpindleError::io(path, e))?,
-        None => DEFAULT_EXPERIMENT.to_string(),
-    };
-    if let Some(kind) = study::study_kind(&text) {
-        if shard.count != 1 {
-            return Err(SpindleError::Usage(
-                "--shard applies to sigma sweeps only".into(),
-            ));
-        }
-        return run_study(&kind, experiment.as_deref(), out, threads);
-    }
-    if compare::is_comparison_text(&text) {
-        if shard.count != 1 {
-            return Err(SpindleError::Usage(
-                "--shard applies to sigma sweeps only".into(),
-            ));
-        }
-        let cfg = match &experiment {
-            Some(path) => compare::load_comparison(path)?,
-            None => compare::parse_comparison(&text, "embedded default", None)?,
-        };
-        let out = out.unwrap_or_else(|| PathBuf::from("out").join(&cfg.name));
-        let pool = thread_pool(threads)?;
-        eprintln!("running {} ...", cfg.name);
-        let rows = pool.install(|| compare::run_comparison(&cfg, Some(&out)))?;
-        print_comparison(&cfg.name, &cfg.plant.kind, &rows, &out);
-        return Ok(());
-    }
-    let cfg = load(experiment)?;
-    let out = out.unwrap_or_else(|| PathBuf::from("out").join(&cfg.name));
-    let pool = thread_pool(threads)?;
-    let rate_runs = cfg.sigma_grid().len() as u64 * cfg.sweep.seeds as u64;
-    let spiking_runs = spindle::experiments::spiking_half::points(&cfg).len() as u64;
-    let total = rate_runs + spiking_runs;
-    let bar = progress_bar(total);
-    if spiking_runs > 0 {
-        eprintln!(
-            "running {} ({rate_runs} rate runs, then {spiking_runs} spiking runs) ...",
-            cfg.name
-        );
-    } else {
-        eprintln!("running {} ({total} runs) ...", cfg.name);
-    }
-    let done = std::sync::atomic::AtomicU64::new(0);
-    let plain = bar.is_hidden();
-    let tick = || {
-        bar.inc(1);
-        let k = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
-        // Not a terminal: a plain line every tenth of the sweep.
-        if plain && (k * 10 / total.max(1) != (k - 1) * 10 / total.max(1) || k == total) {
-            eprintln!("  {k}/{total} runs done");
-        }
-    };
-    let report = pool.install(|| balance::run_sharded(&cfg, Some(&out), &tick, shard))?;
-    bar.finish_and_clear();
-    match report {
-        Some(report) => print_report(&report, &out),
-        None => println!(
-            "shard {}/{} done; its points are in {}; join the shards with `spindle merge`",
-            shard.index,
-            shard.count,
-            out.join("points").display()
+    let dir = dispatch::default_out(&cfg, out.as_deref());
+    let plan = dispatch::plan(&cfg, shard.map_or(1, |s| s.count))?;
+    let mine = plan
+        .points
+        .iter()
+        .filter(|p| shard.is_none_or(|s| p.shard == s.index))
+        .count();
+    match shard {
+        Some(s) => eprintln!(
+            "running {} ({}), shard {}/{}: {mine} of {} points ...",
+            cfg.name(),
+            cfg.kind().name(),
+            s.index,
+            s.count,
+            plan.points.len()
+        ),
+        None => eprintln!(
+            "running {} ({}, {mine} points) ...",
+            cfg.name(),
+            cfg.kind().name()
         ),
     }
-    Ok(())
-}
-
-/// The scaling and silencing studies (told apart by their `study` key).
-fn run_study(
-    kind: &str,
-    path: Option<&std::path::Path>,
-    out: Option<PathBuf>,
-    threads: Option<usize>,
-) -> Result<()> {
-    let path = path.ok_or_else(|| SpindleError::Usage("a study needs its config file".into()))?;
-    let pool = thread_pool(threads)?;
-    let progress = |line: &str| eprintln!("{line}");
-    match kind {
-        "scaling" => {
-            let cfg = scaling::load_scaling(path)?;
-            let out = out.unwrap_or_else(|| PathBuf::from("out").join(&cfg.name));
-            eprintln!("running {} ({} runs) ...", cfg.name, cfg.points().len());
-            let result = pool.install(|| scaling::run_scaling(&cfg, Some(&out), &progress))?;
-            print!("{}", scaling::summary_text(&cfg, &result));
-            println!("outputs: {} (summary.csv/json, fits.json, runs.csv, .npy, scaling.png/svg, manifest.json)", out.display());
-        }
-        "silencing" => {
-            let cfg = silencing::load_silencing(path)?;
-            let out = out.unwrap_or_else(|| PathBuf::from("out").join(&cfg.name));
-            eprintln!("running {} ...", cfg.name);
-            let result = pool.install(|| silencing::run_silencing(&cfg, Some(&out), &progress))?;
-            print!("{}", silencing::summary_text(&cfg, &result));
-            println!(
-                "outputs: {} (summary.csv/json, runs.json, .npy, silencing.png/svg, manifest.json)",
-                out.display()
-            );
-        }
-        other => {
-            return Err(SpindleError::invalid(
-                "study",
-                other,
-                "known studies: scaling, silencing",
-            ))
-        }
+    let (bar, tick) = progress_printer("");
+    let opts = RunOptions {
+        threads,
+        shard,
+        force,
+        cancel: None,
+        progress: Some(&tick),
+    };
+    let done = dispatch::run_any(&cfg, Some(&dir), &opts)?;
+    bar.finish_and_clear();
+    if done.complete {
+        print!("{}", done.summary_text);
+    } else {
+        println!(
+            "{} of {} points stored in {}; {} missing (other shards); join the shards with `spindle merge`",
+            done.points_total - done.missing.len(),
+            done.points_total,
+            dir.display(),
+            done.missing.len()
+        );
     }
     Ok(())
 }
 
 fn merge(dirs: Vec<PathBuf>, out: Option<PathBuf>) -> Result<()> {
     let out = out.unwrap_or_else(|| dirs[0].clone());
-    let report = balance::merge(&dirs, &out)?;
-    print_report(&report, &out);
+    let done = dispatch::merge(&dirs, &out, &RunOptions::default())?;
+    print!("{}", done.summary_text);
     Ok(())
 }
 
-fn thread_pool(threads: Option<usize>) -> Result<rayon::ThreadPool> {
-    let mut pool = rayon::ThreadPoolBuilder::new();
-    if let Some(n) = threads {
-        if n == 0 {
-            return Err(SpindleError::invalid("--threads", 0, "must be >= 1"));
-        }
-        pool = pool.num_threads(n);
+fn plan(experiment: &std::path::Path, shards: usize, json: bool) -> Result<()> {
+    let cfg = AnyConfig::load(Source::Path(experiment))?;
+    let plan = dispatch::plan(&cfg, shards)?;
+    if json {
+        println!("{}", spindle::export::pretty_json(&plan)?);
+        return Ok(());
     }
-    pool.build()
-        .map_err(|e| SpindleError::Usage(format!("cannot start thread pool: {e}")))
+    println!(
+        "{} ({}): {} points, estimated {:.1} core-s in all",
+        plan.experiment,
+        plan.kind,
+        plan.points.len(),
+        plan.total_cost_s
+    );
+    for (i, c) in plan.shard_cost_s.iter().enumerate() {
+        let n = plan.points.iter().filter(|p| p.shard == i).count();
+        println!("  shard {i}/{}: {n} points, {c:.1} core-s", plan.shards);
+    }
+    println!("{:<28} {:>12} {:>6}", "point", "cost (s)", "shard");
+    for p in &plan.points {
+        println!("{:<28} {:>12.3} {:>6}", p.key, p.cost_s, p.shard);
+    }
+    Ok(())
 }
 
-fn print_comparison(name: &str, plant: &str, rows: &[compare::Comparison], out: &std::path::Path) {
-    println!(
-        "{name} — spiking (SCN) vs rate (LQG) controller, {}, same noise",
-        plant.to_uppercase()
-    );
-    println!();
-    println!(
-        "{:>9}  {:>6}  {:>10}  {:>10}  {:>10}  {:>12}  {:>9}  {:>25}  {:>5}",
-        "sigma",
-        "N",
-        "RMSD rate",
-        "RMSD spike",
-        "dtheta rms",
-        "xhat err (θ)",
-        "fell r/s",
-        "rate Hz aff/rec/mot",
-        "CV"
-    );
-    for r in rows {
-        let hz = |layer: &str| r.rate_hz_per_layer.get(layer).copied().unwrap_or(f64::NAN);
-        println!(
-            "{:>9.2e}  {:>6}  {:>8.4}°  {:>8.4}°  {:>8.4}°  {:>9.2e} rad  {:>4}/{:<4}  {:>7.1}/{:>7.1}/{:>7.1}  {:>5.2}",
-            r.sigma,
-            r.neurons,
-            r.rmsd_deg_rate,
-            r.rmsd_deg_spiking,
-            r.theta_rms_diff_deg,
-            r.xhat_rms_error.first().copied().unwrap_or(f64::NAN),
-            if r.fell_rate { "yes" } else { "no" },
-            if r.fell_spiking { "yes" } else { "no" },
-            hz("afferent"),
-            hz("recurrent"),
-            hz("motor"),
-            r.cv_isi
-        );
-    }
-    println!();
-    println!(
-        "outputs: {} (comparison.json, raster .npy, figures)",
-        out.display()
-    );
-}
-
-fn progress_bar(total: u64) -> indicatif::ProgressBar {
-    if std::io::stderr().is_terminal() {
-        let bar = indicatif::ProgressBar::new(total);
-        bar.set_style(
-            indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} runs, ETA {eta}")
-                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-        );
-        bar
-    } else {
-        indicatif::ProgressBar::hidden()
-    }
-}
-
-fn print_report(r: &balance::BalanceReport, out: &std::path::Path) {
-    let (lo, hi) = r.limit_interval_rad;
-    let bicycle = r.plant != "cip";
-    println!(
-        "{} — rate (LQG) controller, {}",
-        r.experiment,
-        r.plant.to_uppercase()
-    );
-    println!(
-        "limit interval of {}: [{lo:.4}, {hi:.4}] rad  ([{:.2}, {:.2}] deg)",
-        r.limit_joint,
-        lo.to_degrees(),
-        hi.to_degrees()
-    );
-    println!();
-    let angle = if bicycle { "CoG lean" } else { "theta" };
-    println!(
-        "{:>10}  {:>16}  {:>11}  {:>9}  {:>6}  {:>11}  {:>10}  {:>7}",
-        "sigma",
-        format!("RMSD {angle} (deg)"),
-        "RMSD-c (deg)",
-        "outside",
-        "fell",
-        format!("max |{}|", r.limit_joint),
-        "max |u|",
-        "sat"
-    );
-    for row in &r.rows {
-        println!(
-            "{:>10.3e}  {:>16.4}  {:>11.4}  {:>8.2}%  {:>5.0}%  {:>7.2} deg  {:>7.1} Nm  {:>6.2}%",
-            row.sigma,
-            row.rmsd_deg_mean,
-            row.rmsd_target_deg_mean,
-            100.0 * row.proportion_outside_mean,
-            100.0 * row.fell_fraction,
-            row.max_limit_joint_deg_mean,
-            row.max_torque_nm,
-            100.0 * row.saturated_fraction_mean
-        );
-    }
-    println!();
-    let event = if bicycle {
-        "steering first exceeds the critical angle"
-    } else {
-        "CoG first leaves the area of support"
-    };
-    match (r.critical_sigma, r.rmsd_deg_at_critical) {
-        (Some(s), Some(d)) if bicycle => println!("{event} at sigma = {s:.3e} (RMSD {d:.3} deg)"),
-        (Some(s), Some(d)) => {
-            println!("{event} at sigma = {s:.3e} (RMSD {d:.3} deg; tolerance line 1.5 deg)")
-        }
-        _ => println!("never outside the limit interval on this grid"),
-    }
-    if let Some(s) = r.first_fall_sigma {
-        println!("first fall at sigma = {s:.3e}");
-    }
-    let largest = r
-        .rows
-        .iter()
-        .filter(|row| row.fell_fraction == 0.0 && row.rmsd_deg_mean.is_finite())
-        .map(|row| row.rmsd_deg_mean)
-        .fold(f64::NAN, f64::max);
-    println!("largest RMSD with no fall: {largest:.3} deg");
-    println!(
-        "example sigma (PSD, trace): {:.3e}, RMSD {:.3} deg, PSD peak {}, mean frequency {}",
-        r.example_sigma,
-        r.rmsd_deg_at_example,
-        hz(r.psd_peak_hz),
-        hz(r.psd_mean_frequency_hz)
-    );
-    if let Some(sp) = &r.spiking {
-        println!();
-        println!(
-            "spiking controller ({}, N = {}) on the same noise:",
-            sp.network, sp.recurrent_neurons
-        );
-        println!(
-            "{:>10}  {:>5}  {:>16}  {:>16}  {:>6}  {:>11}",
-            "sigma",
-            "runs",
-            format!("RMSD {angle} (deg)"),
-            "rate, same σ",
-            "fell",
-            format!("max |{}|", r.limit_joint)
-        );
-        for row in &sp.rows {
-            let rate = r
-                .rows
-                .iter()
-                .find(|q| q.sigma == row.sigma)
-                .map_or(f64::NAN, |q| q.rmsd_deg_mean);
-            println!(
-                "{:>10.3e}  {:>5}  {:>16.4}  {:>16.4}  {:>5.0}%  {:>7.2} deg",
-                row.sigma,
-                row.runs,
-                row.rmsd_deg_mean,
-                rate,
-                100.0 * row.fell_fraction,
-                row.max_limit_joint_deg_mean
-            );
-        }
-        match sp.first_fall_sigma {
-            Some(s) => println!("spiking: first fall at sigma = {s:.3e}"),
-            None => println!("spiking: no fall on its grid"),
-        }
-        if let Some(d) = sp.largest_controlled_rmsd_deg {
-            println!("spiking: largest RMSD with no fall: {d:.3} deg");
-        }
-    }
-    println!("outputs: {}  (wall {:.1} s)", out.display(), r.wall_s);
-}
+/// Largest benchmark network (a recurrent layer of 10⁷ neurons needs ~1 GB).
+const MAX_BENCH_NEURONS: usize = 10_000_000;
 
 fn bench_scn(neurons: usize, duration_s: f64, mode: BenchMode, dt_s: f64, seed: u64) -> Result<()> {
     use spindle::network::bench::{bench_json_line, Mode};
+    if neurons == 0 || neurons > MAX_BENCH_NEURONS {
+        return Err(SpindleError::invalid(
+            "--neurons",
+            neurons,
+            format!("must lie in 1..={MAX_BENCH_NEURONS}"),
+        ));
+    }
+    if !(duration_s.is_finite() && duration_s > 0.0 && duration_s <= 1e5) {
+        return Err(SpindleError::invalid(
+            "--duration-s",
+            duration_s,
+            "must lie in (0, 1e5] s",
+        ));
+    }
     let mode = match mode {
         BenchMode::Event => Mode::Event,
         BenchMode::Clocked => Mode::Clocked { dt_s },
@@ -484,22 +338,21 @@ fn bench_scn(neurons: usize, duration_s: f64, mode: BenchMode, dt_s: f64, seed: 
 fn list() -> Result<()> {
     println!("experiments (spindle run experiments/<file>):");
     for (file, text) in spindle::config::SHIPPED_EXPERIMENTS {
-        let description = if let Some(kind) = study::study_kind(text) {
-            match kind.as_str() {
-                "scaling" => scaling::parse_scaling(text, file, None)?.description,
-                _ => silencing::parse_silencing(text, file, None)?.description,
-            }
-        } else if compare::is_comparison_text(text) {
-            compare::parse_comparison(text, file, None)?.description
-        } else {
-            ExperimentConfig::parse(text, file)?.description
-        };
+        let cfg = AnyConfig::load(Source::Text {
+            text,
+            origin: file,
+            base_dir: None,
+        })?;
         let default = if *text == DEFAULT_EXPERIMENT {
             "  [default]"
         } else {
             ""
         };
-        println!("  {file:<36} {description}{default}");
+        println!(
+            "  {file:<36} {:<11} {}{default}",
+            cfg.kind().name(),
+            cfg.description()
+        );
     }
     println!("networks (the `network` of a comparison):");
     for (name, text) in spindle::network::spec::SHIPPED_NETWORKS {
@@ -525,21 +378,33 @@ fn list() -> Result<()> {
     Ok(())
 }
 
-fn hz(f: Option<f64>) -> String {
-    f.map(|f| format!("{f:.3} Hz"))
-        .unwrap_or_else(|| "n/a".into())
-}
-
 fn synth(
     plant: SynthPlant,
-    dt_s: f64,
-    sigma: f64,
-    speed_mps: f64,
+    dt_s: Option<f64>,
+    sigma: Option<f64>,
+    speed_mps: Option<f64>,
     params: Option<PathBuf>,
     json: bool,
 ) -> Result<()> {
     use spindle::config::WHIPPLE_TOML;
     use spindle::plants::{bdp, sdp, whipple};
+    let refuse = |flag: &str, why: &str| Err(SpindleError::invalid(flag, "given", why));
+    let linearisation_only = matches!(plant, SynthPlant::Bdp | SynthPlant::Sdp) && params.is_some();
+    if speed_mps.is_some() && !matches!(plant, SynthPlant::Whipple) {
+        return refuse("--speed-mps", "only `synth whipple` takes a speed (the BDP and SDP speeds are in their parameter files)");
+    }
+    if params.is_some() && matches!(plant, SynthPlant::Cip) {
+        return refuse("--params", "`synth cip` uses the paper's CIP parameters (plants/cip.toml); give a CIP file through an experiment's [plant] file");
+    }
+    if (dt_s.is_some() || sigma.is_some())
+        && (matches!(plant, SynthPlant::Whipple) || linearisation_only)
+    {
+        return refuse(
+            "--dt-s/--sigma",
+            "this prints the plant's matrices only: no LQG design, so no control period or noise",
+        );
+    }
+    let (dt_s, sigma) = (dt_s.unwrap_or(0.01), sigma.unwrap_or(1.0));
     let value = match plant {
         SynthPlant::Cip => spindle::experiments::synth_plant("cip", dt_s, sigma)?,
         SynthPlant::Whipple => {
@@ -549,7 +414,7 @@ fn synth(
                     whipple::parse_whipple(WHIPPLE_TOML, "plants/whipple_benchmark.toml (shipped)")?
                 }
             };
-            whipple::synth_json(w.params(), speed_mps)?
+            whipple::synth_json(w.params(), speed_mps.unwrap_or(5.0))?
         }
         SynthPlant::Bdp | SynthPlant::Sdp if params.is_some() => {
             let p = params.as_deref().unwrap_or(std::path::Path::new(""));

@@ -136,10 +136,15 @@ fn the_spiking_half_resumes_from_its_stored_points_with_an_identical_table() {
     let _ = std::fs::remove_dir_all(&dir);
     balance::run(&cfg, Some(&dir), &|| {}).unwrap();
     let first = std::fs::read(dir.join("summary_spiking.csv")).unwrap();
-    let stored: Vec<_> = std::fs::read_dir(dir.join("points_spiking"))
+    let stored: Vec<_> = std::fs::read_dir(dir.join("points"))
         .unwrap()
         .map(|e| e.unwrap().path())
-        .filter(|p| p.extension().is_some_and(|x| x == "toml") && !p.ends_with("experiment.toml"))
+        .filter(|p| {
+            p.file_name()
+                .unwrap()
+                .to_string_lossy()
+                .starts_with("spiking_")
+        })
         .collect();
     assert_eq!(stored.len(), 1, "one spiking point (σ = 1e-9, seed 0)");
     // A rerun with the point present reads it; with it gone recomputes it: same bytes.
@@ -165,22 +170,24 @@ fn the_spiking_half_resumes_from_its_stored_points_with_an_identical_table() {
     let err = balance::run(&cfg, Some(&dir), &|| {})
         .unwrap_err()
         .to_string();
-    assert!(err.contains("points_spiking"), "{err}");
+    assert!(
+        err.contains("different experiment") && err.contains("neurons"),
+        "{err}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn an_unknown_spiking_network_is_an_error_before_any_run() {
-    let mut cfg = config("bdp");
-    cfg.spiking.as_mut().unwrap().network = "no_such_net".into();
-    let dir = std::env::temp_dir().join(format!("spindle_bad_net_{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    let err = balance::run(&cfg, Some(&dir), &|| {})
+    // Networks are resolved when the config is read: a bad name never reaches a run.
+    let text = toml::to_string(&config("bdp"))
+        .unwrap()
+        .replace("network = \"bicycle\"", "network = \"no_such_net\"");
+    let err = ExperimentConfig::parse(&text, "test")
         .unwrap_err()
         .to_string();
-    assert!(err.contains("no_such_net"), "{err}");
     assert!(
-        !dir.join("points").exists(),
-        "the rate sweep ran before the error"
+        err.contains("no_such_net") && err.contains("bicycle"),
+        "{err}"
     );
 }

@@ -1,8 +1,9 @@
 //! Sweeps resume after an interruption and shards merge into the unsharded result.
 
 use spindle::config::ExperimentConfig;
-use spindle::experiments::balance::{merge, run, run_sharded};
-use spindle::experiments::store::Shard;
+use spindle::experiments::balance::{run, run_sharded};
+use spindle::experiments::dispatch::merge;
+use spindle::experiments::runner::{RunOptions, Shard};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -60,8 +61,13 @@ fn interrupted_sweep_resumes_to_the_same_table() {
     assert!(!resumed.join("summary.json").exists());
     let stored = std::fs::read_dir(resumed.join("points")).unwrap().count();
     assert!(stored > 2);
-    // A half-written point (trace but no summary) must not count as done.
-    std::fs::write(resumed.join("points/s000_r001.npy"), b"garbage").unwrap();
+    // A half-written point (a killed write's temporary file) must not count as done.
+    std::fs::write(
+        resumed.join("points/.rate_s000_r001.cbor.tmp-1"),
+        b"garbage",
+    )
+    .unwrap();
+    std::fs::remove_file(resumed.join("points/rate_s000_r001.cbor")).ok();
 
     let computed = AtomicUsize::new(0);
     let report = run(&cfg, Some(&resumed), &|| {
@@ -92,7 +98,7 @@ fn interrupted_sweep_resumes_to_the_same_table() {
     other.sweep.seed = 6;
     let err = run(&other, Some(&resumed), &|| {}).unwrap_err();
     assert!(
-        err.to_string().contains("different experiment config"),
+        err.to_string().contains("different experiment") && err.to_string().contains("sweep.seed"),
         "{err}"
     );
     for d in [whole, resumed] {
@@ -112,9 +118,13 @@ fn merged_shards_equal_the_unsharded_run() {
     }
     // Two of three shards are not enough.
     let partial = scratch("partial");
-    assert!(merge(&shards[..2], &partial).is_err());
+    let err = merge(&shards[..2], &partial, &RunOptions::default()).unwrap_err();
+    assert!(
+        err.to_string().contains("rate_s"),
+        "names the missing points: {err}"
+    );
     let merged = scratch("merged");
-    let report = merge(&shards, &merged).unwrap();
+    let report = merge(&shards, &merged, &RunOptions::default()).unwrap();
     assert_eq!(report.points_computed, 0, "merge recomputes nothing");
     for file in [
         "summary.json",

@@ -1,8 +1,9 @@
 //! Every shipped experiment parses, validates and runs in a shortened form, and the files on
 //! disk are the ones embedded in the binary.
 
-use spindle::config::{ExperimentConfig, SHIPPED_EXPERIMENTS};
-use spindle::experiments::{balance, compare, scaling, silencing, study};
+use spindle::config::{ExperimentConfig, Kind, SHIPPED_EXPERIMENTS};
+use spindle::experiments::dispatch::{AnyConfig, Source};
+use spindle::experiments::{balance, compare, scaling, silencing};
 use std::path::Path;
 
 #[test]
@@ -35,21 +36,24 @@ fn embedded_copies_match_the_files() {
 #[test]
 fn every_shipped_experiment_runs_shortened() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments");
-    for (name, text) in SHIPPED_EXPERIMENTS {
-        match study::study_kind(text).as_deref() {
-            Some("scaling") => {
+    for (name, _) in SHIPPED_EXPERIMENTS {
+        let kind = AnyConfig::load(Source::Path(&dir.join(name)))
+            .unwrap()
+            .kind();
+        match kind {
+            Kind::Scaling => {
                 run_scaling_shortened(&dir.join(name));
                 continue;
             }
-            Some(_) => {
+            Kind::Silencing => {
                 run_silencing_shortened(&dir.join(name));
                 continue;
             }
-            None => {}
-        }
-        if compare::is_comparison_text(text) {
-            run_comparison_shortened(&dir.join(name));
-            continue;
+            Kind::Comparison => {
+                run_comparison_shortened(&dir.join(name));
+                continue;
+            }
+            Kind::Sweep => {}
         }
         let mut cfg = ExperimentConfig::load(&dir.join(name)).unwrap();
         cfg.sim.warmup_s = 1.0;

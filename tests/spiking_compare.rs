@@ -1,7 +1,7 @@
 //! The comparison experiment: config parsing, output folder, same-noise behaviour.
 
 use spindle::experiments::compare::{
-    default_comparison_text, is_comparison_text, load_comparison, parse_comparison, run_comparison,
+    default_comparison_text, load_comparison, parse_comparison, run_comparison,
 };
 use std::path::Path;
 
@@ -11,10 +11,11 @@ fn shipped_config_parses_from_file_and_embedded() {
     let embedded = parse_comparison(default_comparison_text(), "embedded", None).unwrap();
     assert_eq!(from_file.spec().unwrap(), embedded.spec().unwrap());
     assert_eq!(from_file.sigmas, embedded.sigmas);
-    assert!(is_comparison_text(default_comparison_text()));
-    assert!(!is_comparison_text(include_str!(
-        "../experiments/fig2_cip.toml"
-    )));
+    // The kind is the config's explicit `kind`, never guessed from its content.
+    let err = parse_comparison(include_str!("../experiments/fig2_cip.toml"), "fig2", None)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("kind"), "{err}");
 }
 
 #[test]

@@ -118,8 +118,12 @@ fn inverse_n_error_falls_with_n_and_runs_reproduce_at_any_thread_count() {
     }
     let again = run_scaling(&cfg, Some(&dir), &|_| {}).unwrap();
     assert_eq!(again.computed, 0);
+    let stored: ScalingPoint = spindle::experiments::run_folder::PointStore::of(&dir)
+        .load("r0_n02_s000")
+        .unwrap()
+        .unwrap();
     assert_eq!(
-        std::fs::read_to_string(dir.join("points/r0_n02_s000.toml")).unwrap(),
+        toml::to_string(&stored).unwrap(),
         toml::to_string(&two.points[2]).unwrap()
     );
     std::fs::remove_dir_all(&dir).unwrap();
@@ -312,8 +316,8 @@ fn bad_study_configs_name_the_field() {
             "neurons",
         ),
         (
-            silencing.replace("study = \"silencing\"", "study = \"scaling\""),
-            "study",
+            silencing.replace("kind = \"silencing\"", "kind = \"scaling\""),
+            "kind",
         ),
     ];
     for (text, field) in q_cases {

@@ -31,7 +31,12 @@ pub enum Kind {
 }
 
 impl Kind {
-    pub const ALL: [Kind; 4] = [Kind::Sweep, Kind::Comparison, Kind::Scaling, Kind::Silencing];
+    pub const ALL: [Kind; 4] = [
+        Kind::Sweep,
+        Kind::Comparison,
+        Kind::Scaling,
+        Kind::Silencing,
+    ];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -47,7 +52,11 @@ impl Kind {
             .into_iter()
             .find(|k| k.name() == text)
             .ok_or_else(|| {
-                SpindleError::invalid("kind", text, "known kinds: sweep, comparison, scaling, silencing")
+                SpindleError::invalid(
+                    "kind",
+                    text,
+                    "known kinds: sweep, comparison, scaling, silencing",
+                )
             })
     }
 }
@@ -84,7 +93,8 @@ impl ConfigText {
 
     /// Parses the TOML once and splits off `kind`.
     pub fn table(&self) -> Result<(Kind, toml::Table)> {
-        let mut table: toml::Table = toml::from_str(&self.text).map_err(|e| parse_error(&self.origin, e))?;
+        let mut table: toml::Table =
+            toml::from_str(&self.text).map_err(|e| parse_error(&self.origin, e))?;
         let kind = match table.remove("kind") {
             Some(toml::Value::String(k)) => Kind::parse(&k)?,
             Some(other) => {
@@ -136,8 +146,9 @@ fn read_bounded(path: &Path) -> Result<String> {
             "a config or parameter file this large is not one",
         ));
     }
-    String::from_utf8(bytes)
-        .map_err(|_| SpindleError::invalid(path.display().to_string(), "(binary)", "is not UTF-8 text"))
+    String::from_utf8(bytes).map_err(|_| {
+        SpindleError::invalid(path.display().to_string(), "(binary)", "is not UTF-8 text")
+    })
 }
 
 /// The folder of a config file (`.` for a bare file name).
@@ -167,7 +178,10 @@ pub struct Files {
 /// The shipped files, by their path relative to `experiments/`.
 fn shipped_file(reference: &str) -> Option<&'static str> {
     let name = reference.strip_prefix("../")?;
-    if let Some(n) = name.strip_prefix("networks/").and_then(|n| n.strip_suffix(".toml")) {
+    if let Some(n) = name
+        .strip_prefix("networks/")
+        .and_then(|n| n.strip_suffix(".toml"))
+    {
         return crate::network::spec::SHIPPED_NETWORKS
             .iter()
             .find(|(k, _)| *k == n)
@@ -207,7 +221,10 @@ impl Files {
             let text = replay.get(reference).ok_or_else(|| {
                 SpindleError::invalid(field, reference, "the run folder did not record this file")
             })?;
-            (text.clone(), format!("{reference} (recorded in the run folder)"))
+            (
+                text.clone(),
+                format!("{reference} (recorded in the run folder)"),
+            )
         } else if let Some(base) = &self.base_dir {
             let path = base.join(reference);
             (read_bounded(&path)?, path.display().to_string())

@@ -90,7 +90,8 @@ pub struct ExperimentConfig {
 
 /// JSON of a serialisable config part (configs hold finite numbers only).
 pub fn json_of<T: Serialize>(v: &T) -> Result<serde_json::Value> {
-    serde_json::to_value(v).map_err(|e| SpindleError::Usage(format!("cannot serialise config: {e}")))
+    serde_json::to_value(v)
+        .map_err(|e| SpindleError::Usage(format!("cannot serialise config: {e}")))
 }
 
 /// The [`Replay`] of a typed config of `kind` with the files it read.
@@ -125,9 +126,28 @@ pub struct SpikingSection {
     pub sigma_stride: u32,
     #[serde(default)]
     pub sigma_max: Option<f64>,
-    /// The resolved spec (filled when the config is loaded).
+    /// The spec the `network` reference resolved to when the config was loaded (`neurons`
+    /// not yet applied: [`SpikingSection::network_spec`] does that).
     #[serde(skip)]
     pub spec: Option<NetworkSpec>,
+}
+
+impl SpikingSection {
+    /// The network the spiking half runs: the resolved spec with `neurons` applied.
+    pub fn network_spec(&self) -> Result<NetworkSpec> {
+        let mut spec = self.spec.clone().ok_or_else(|| {
+            SpindleError::invalid(
+                "spiking.network",
+                &self.network,
+                "was not resolved when the config was loaded",
+            )
+        })?;
+        if let Some(n) = self.neurons {
+            spec.recurrent.neurons = n;
+            spec.validate()?;
+        }
+        Ok(spec)
+    }
 }
 
 fn one() -> u32 {
@@ -262,7 +282,8 @@ impl ExperimentConfig {
     /// Parses TOML text (`kind`, if present, must be `sweep`); references resolve to the
     /// shipped files only. `origin` names the text in errors.
     pub fn parse(text: &str, origin: &str) -> Result<Self> {
-        let mut table: toml::Table = toml::from_str(text).map_err(|e| files::parse_error(origin, e))?;
+        let mut table: toml::Table =
+            toml::from_str(text).map_err(|e| files::parse_error(origin, e))?;
         if let Some(k) = table.remove("kind") {
             if k.as_str() != Some("sweep") {
                 return Err(SpindleError::invalid("kind", k, "expected \"sweep\""));
@@ -276,7 +297,11 @@ impl ExperimentConfig {
         let text = ConfigText::read(path)?;
         let (kind, table) = text.table()?;
         if kind != Kind::Sweep {
-            return Err(SpindleError::invalid("kind", kind.name(), "expected \"sweep\""));
+            return Err(SpindleError::invalid(
+                "kind",
+                kind.name(),
+                "expected \"sweep\"",
+            ));
         }
         Self::from_table(table, &text.origin, &Files::new(text.base_dir.clone()))
     }
@@ -288,12 +313,7 @@ impl ExperimentConfig {
         cfg.validate()?;
         cfg.plant.resolve(files)?;
         if let Some(sp) = cfg.spiking.as_mut() {
-            let mut spec = resolve_network("spiking.network", &sp.network, files)?;
-            if let Some(n) = sp.neurons {
-                spec.recurrent.neurons = n;
-                spec.validate()?;
-            }
-            sp.spec = Some(spec);
+            sp.spec = Some(resolve_network("spiking.network", &sp.network, files)?);
         }
         cfg.recorded_files = files.recorded();
         Ok(cfg)
@@ -309,14 +329,18 @@ impl ExperimentConfig {
         c.description.clear();
         c.output = OutputSection::default();
         c.plant.file = None;
-        let spec = c.spiking.as_mut().and_then(|sp| {
+        let spec = self
+            .spiking
+            .as_ref()
+            .map(SpikingSection::network_spec)
+            .transpose()?;
+        if let Some(sp) = c.spiking.as_mut() {
             sp.seeds = 1;
             sp.sigma_stride = 1;
             sp.sigma_max = None;
             sp.network.clear();
             sp.neurons = None;
-            sp.spec.clone()
-        });
+        }
         let mut v = json_of(&c)?;
         v["plant"]["params"] = self.plant()?.params_json();
         if let Some(spec) = spec {

@@ -142,7 +142,8 @@ pub fn dare(
             q.norm()
         );
     }
-    if relative_residual > RESIDUAL_TOLERANCE {
+    // A NaN residual (an overflowed solve) fails too.
+    if relative_residual.is_nan() || relative_residual > RESIDUAL_TOLERANCE {
         return Err(fail(format!(
             "residual {relative_residual:.3e} exceeds {RESIDUAL_TOLERANCE:e}"
         )));

@@ -36,6 +36,8 @@ pub struct SweepPrep {
     /// (σ index, seed index) of each spiking point.
     spiking: Vec<(usize, usize)>,
     spec: Option<NetworkSpec>,
+    started: std::time::Instant,
+    started_utc: String,
 }
 
 impl SweepPrep {
@@ -45,11 +47,12 @@ impl SweepPrep {
 }
 
 /// Estimated core-seconds of one rate point per simulated second, by plant (measured on
-/// this engine: the CIP's adaptive ODE and the bicycles' 6-state loop).
+/// this engine: Fig. 2's 34 points of 65 s take ≈ 0.75 core-s; the bicycles' stiffer
+/// six-state loop ≈ 15× that per simulated second).
 fn rate_cost_per_sim_s(kind: &str) -> f64 {
     match kind {
-        "cip" => 2.0e-4,
-        _ => 3.0e-4,
+        "cip" => 3.4e-4,
+        _ => 5.0e-3,
     }
 }
 
@@ -92,6 +95,8 @@ impl Experiment for Sweep<'_> {
             sigmas,
             designs,
             spec,
+            started: std::time::Instant::now(),
+            started_utc: crate::export::manifest::utc_now(),
         })
     }
 
@@ -99,10 +104,9 @@ impl Experiment for Sweep<'_> {
         let seeds = self.cfg.sweep.seeds as usize;
         let sim_s = self.cfg.sim.warmup_s + self.cfg.sim.duration_s;
         let rate = rate_cost_per_sim_s(&self.cfg.plant.kind) * sim_s;
-        let spiking = prep
-            .spec
-            .as_ref()
-            .map_or(0.0, |s| super::spiking_half::cost_per_sim_s(s) * sim_s);
+        let spiking = prep.spec.as_ref().map_or(0.0, |s| {
+            super::spiking_half::cost_per_sim_s(s, &self.cfg.plant.kind) * sim_s
+        });
         let rate_points = (0..prep.sigmas.len()).flat_map(move |i| {
             (0..seeds).map(move |j| PointSpec {
                 key: format!("rate_s{i:03}_r{j:03}"),
@@ -121,25 +125,53 @@ impl Experiment for Sweep<'_> {
         let n_rate = prep.rate_points(self.cfg);
         if k < n_rate {
             let (i, j) = (k / seeds, k % seeds);
-            return run_point(self.cfg, &prep.setup, &prep.designs[i], i, j, prep.sigmas[i]);
+            return run_point(
+                self.cfg,
+                &prep.setup,
+                &prep.designs[i],
+                i,
+                j,
+                prep.sigmas[i],
+            );
         }
         let (i, j) = prep.spiking[k - n_rate];
         let spec = prep
             .spec
             .as_ref()
             .ok_or_else(|| SpindleError::Usage("spiking point without a network".into()))?;
-        super::spiking_half::run_point(self.cfg, &prep.setup, &prep.designs[i], spec, i, j, prep.sigmas[i])
+        super::spiking_half::run_point(
+            self.cfg,
+            &prep.setup,
+            &prep.designs[i],
+            spec,
+            i,
+            j,
+            prep.sigmas[i],
+        )
     }
 
-    fn summarise(&self, prep: &SweepPrep, mut points: Vec<RunResult>, computed: usize) -> Result<BalanceReport> {
+    fn summarise(
+        &self,
+        prep: &SweepPrep,
+        mut points: Vec<RunResult>,
+        computed: usize,
+    ) -> Result<BalanceReport> {
         let cfg = self.cfg;
         let spiking_runs = points.split_off(prep.rate_points(cfg));
         let sweep = SweepOutput::new(prep.sigmas.clone(), points);
         let mut report = report(cfg, &prep.setup, &sweep)?;
         report.spiking = prep.spec.as_ref().map(|spec| {
-            super::spiking_half::summarise(spec, &prep.sigmas, spiking_runs, &sweep.runs, report.example_sigma)
+            super::spiking_half::summarise(
+                spec,
+                &prep.sigmas,
+                spiking_runs,
+                &sweep.runs,
+                report.example_sigma,
+            )
         });
         report.points_computed = computed;
+        report.wall_s = prep.started.elapsed().as_secs_f64();
+        report.started_utc.clone_from(&prep.started_utc);
         report.sweep = Some(sweep);
         Ok(report)
     }
@@ -184,7 +216,7 @@ pub fn run_sharded(
         progress: Some(&tick),
         ..Default::default()
     };
-    Ok(runner::run(&Sweep::new(cfg), out, &opts)?.output)
+    Ok(runner::run_experiment(&Sweep::new(cfg), out, &opts)?.output)
 }
 
 fn report(cfg: &ExperimentConfig, setup: &Setup, sweep: &SweepOutput) -> Result<BalanceReport> {
@@ -361,11 +393,21 @@ fn write_traces(stage: &mut Stage, cfg: &ExperimentConfig, sweep: &SweepOutput) 
         &data,
         "balance angle (CIP lean, bicycle combined-CoG lean) in rad, [sigma, seed, sample]; NaN after a fall",
     )?;
-    stage.array("sigma.npy", &[n_sigma], &sweep.sigmas, "noise scale of each sigma index")?;
+    stage.array(
+        "sigma.npy",
+        &[n_sigma],
+        &sweep.sigmas,
+        "noise scale of each sigma index",
+    )?;
     let t: Vec<f64> = (0..samples)
         .map(|k| cfg.sim.warmup_s + k as f64 * cfg.control.dt_s)
         .collect();
-    stage.array("time_s.npy", &[samples as u64], &t, "sample times in s (after the warm-up)")
+    stage.array(
+        "time_s.npy",
+        &[samples as u64],
+        &t,
+        "sample times in s (after the warm-up)",
+    )
 }
 
 /// The human-readable summary the CLI prints.
@@ -373,12 +415,14 @@ pub fn summary_text(r: &BalanceReport, out: &str) -> String {
     let mut out_s = String::new();
     let (lo, hi) = r.limit_interval_rad;
     let bicycle = r.plant != "cip";
-    let _ = writeln!(out_s, 
+    let _ = writeln!(
+        out_s,
         "{} — rate (LQG) controller, {}",
         r.experiment,
         r.plant.to_uppercase()
     );
-    let _ = writeln!(out_s, 
+    let _ = writeln!(
+        out_s,
         "limit interval of {}: [{lo:.4}, {hi:.4}] rad  ([{:.2}, {:.2}] deg)",
         r.limit_joint,
         lo.to_degrees(),
@@ -386,7 +430,8 @@ pub fn summary_text(r: &BalanceReport, out: &str) -> String {
     );
     out_s.push('\n');
     let angle = if bicycle { "CoG lean" } else { "theta" };
-    let _ = writeln!(out_s, 
+    let _ = writeln!(
+        out_s,
         "{:>10}  {:>16}  {:>11}  {:>9}  {:>6}  {:>11}  {:>10}  {:>7}",
         "sigma",
         format!("RMSD {angle} (deg)"),
@@ -398,7 +443,8 @@ pub fn summary_text(r: &BalanceReport, out: &str) -> String {
         "sat"
     );
     for row in &r.rows {
-        let _ = writeln!(out_s, 
+        let _ =
+            writeln!(out_s,
             "{:>10.3e}  {:>16.4}  {:>11.4}  {:>8.2}%  {:>5.0}%  {:>7.2} deg  {:>7.1} Nm  {:>6.2}%",
             row.sigma,
             row.rmsd_deg_mean,
@@ -421,7 +467,10 @@ pub fn summary_text(r: &BalanceReport, out: &str) -> String {
             let _ = writeln!(out_s, "{event} at sigma = {s:.3e} (RMSD {d:.3} deg)");
         }
         (Some(s), Some(d)) => {
-            let _ = writeln!(out_s, "{event} at sigma = {s:.3e} (RMSD {d:.3} deg; tolerance line 1.5 deg)");
+            let _ = writeln!(
+                out_s,
+                "{event} at sigma = {s:.3e} (RMSD {d:.3} deg; tolerance line 1.5 deg)"
+            );
         }
         _ => {
             let _ = writeln!(out_s, "never outside the limit interval on this grid");
@@ -437,7 +486,8 @@ pub fn summary_text(r: &BalanceReport, out: &str) -> String {
         .map(|row| row.rmsd_deg_mean)
         .fold(f64::NAN, f64::max);
     let _ = writeln!(out_s, "largest RMSD with no fall: {largest:.3} deg");
-    let _ = writeln!(out_s, 
+    let _ = writeln!(
+        out_s,
         "example sigma (PSD, trace): {:.3e}, RMSD {:.3} deg, PSD peak {}, mean frequency {}",
         r.example_sigma,
         r.rmsd_deg_at_example,
@@ -446,11 +496,13 @@ pub fn summary_text(r: &BalanceReport, out: &str) -> String {
     );
     if let Some(sp) = &r.spiking {
         out_s.push('\n');
-        let _ = writeln!(out_s, 
+        let _ = writeln!(
+            out_s,
             "spiking controller ({}, N = {}) on the same noise:",
             sp.network, sp.recurrent_neurons
         );
-        let _ = writeln!(out_s, 
+        let _ = writeln!(
+            out_s,
             "{:>10}  {:>5}  {:>16}  {:>16}  {:>6}  {:>11}",
             "sigma",
             "runs",
@@ -465,7 +517,8 @@ pub fn summary_text(r: &BalanceReport, out: &str) -> String {
                 .iter()
                 .find(|q| q.sigma == row.sigma)
                 .map_or(f64::NAN, |q| q.rmsd_deg_mean);
-            let _ = writeln!(out_s, 
+            let _ = writeln!(
+                out_s,
                 "{:>10.3e}  {:>5}  {:>16.4}  {:>16.4}  {:>5.0}%  {:>7.2} deg",
                 row.sigma,
                 row.runs,

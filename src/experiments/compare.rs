@@ -49,11 +49,10 @@ use crate::record::spikes::SpikeRecorder;
 use crate::record::TraceRecorder;
 use crate::sim::closed_loop::{run_closed_loop, Controller, NoiseSource, RateController};
 use nalgebra::DVector;
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 /// The comparison config format this build reads.
 pub const COMPARISON_VERSION: u32 = 1;
@@ -145,8 +144,7 @@ pub fn parse_comparison(
     origin: &str,
     base_dir: Option<&Path>,
 ) -> Result<ComparisonConfig> {
-    let mut table: toml::Table =
-        toml::from_str(text).map_err(|e| files::parse_error(origin, e))?;
+    let mut table: toml::Table = toml::from_str(text).map_err(|e| files::parse_error(origin, e))?;
     if let Some(k) = table.remove("kind") {
         if k.as_str() != Some("comparison") {
             return Err(SpindleError::invalid("kind", k, "expected \"comparison\""));
@@ -160,7 +158,11 @@ pub fn load_comparison(path: &Path) -> Result<ComparisonConfig> {
     let text = ConfigText::read(path)?;
     let (kind, table) = text.table()?;
     if kind != Kind::Comparison {
-        return Err(SpindleError::invalid("kind", kind.name(), "expected \"comparison\""));
+        return Err(SpindleError::invalid(
+            "kind",
+            kind.name(),
+            "expected \"comparison\"",
+        ));
     }
     ComparisonConfig::from_table(table, &text.origin, &Files::new(text.base_dir.clone()))
 }
@@ -627,7 +629,7 @@ impl Experiment for ComparisonConfig {
                 spec.recurrent.neurons = n;
                 v.push(PointSpec {
                     key: format!("cmp_s{i:03}_n{j:03}"),
-                    cost_s: sim_s * super::spiking_half::cost_per_sim_s(&spec),
+                    cost_s: sim_s * super::spiking_half::cost_per_sim_s(&spec, &self.plant.kind),
                 });
             }
         }
@@ -689,7 +691,7 @@ pub fn run_comparison(cfg: &ComparisonConfig, out: Option<&Path>) -> Result<Vec<
         threads: Some(rayon::current_num_threads()),
         ..Default::default()
     };
-    runner::run(cfg, out, &opts)?
+    runner::run_experiment(cfg, out, &opts)?
         .output
         .ok_or_else(|| SpindleError::Usage("comparison incomplete".into()))
 }
@@ -749,15 +751,30 @@ fn write_folder(stage: &mut Stage, cfg: &ComparisonConfig, results: &[Comparison
     let count = raster.times_s().len() as u64;
     let dir = stage.dir().to_path_buf();
     write_npy(&dir.join("raster_times_s.npy"), &[count], raster.times_s())?;
-    stage.push_array("raster_times_s.npy", "<f8", &[count], "spike times of the raster run (s from the start of the run)");
+    stage.push_array(
+        "raster_times_s.npy",
+        "<f8",
+        &[count],
+        "spike times of the raster run (s from the start of the run)",
+    );
     write_npy(&dir.join("raster_neurons.npy"), &[count], raster.neurons())?;
-    stage.push_array("raster_neurons.npy", "<u4", &[count], "global neuron index of each spike (raster.json gives each layer's first index)");
+    stage.push_array(
+        "raster_neurons.npy",
+        "<u4",
+        &[count],
+        "global neuron index of each spike (raster.json gives each layer's first index)",
+    );
     write_npy(
         &dir.join("raster_layers.npy"),
         &[count],
         raster.populations(),
     )?;
-    stage.push_array("raster_layers.npy", "|u1", &[count], "layer of each spike: 0 afferent, 1 recurrent, 2 motor");
+    stage.push_array(
+        "raster_layers.npy",
+        "|u1",
+        &[count],
+        "layer of each spike: 0 afferent, 1 recurrent, 2 motor",
+    );
     let mut offset = 0;
     let layers: Vec<serde_json::Value> = (0..3)
         .map(|l| {
@@ -850,12 +867,14 @@ pub fn setup_for(cfg: &ComparisonConfig, sigma: f64) -> Result<(Setup, LqgDesign
 pub fn summary_text(cfg: &ComparisonConfig, rows: &[Comparison], out: &str) -> String {
     let (name, plant) = (&cfg.name, &cfg.plant.kind);
     let mut s = String::new();
-    let _ = writeln!(s, 
+    let _ = writeln!(
+        s,
         "{name} — spiking (SCN) vs rate (LQG) controller, {}, same noise",
         plant.to_uppercase()
     );
     s.push('\n');
-    let _ = writeln!(s, 
+    let _ = writeln!(
+        s,
         "{:>9}  {:>6}  {:>10}  {:>10}  {:>10}  {:>12}  {:>9}  {:>25}  {:>5}",
         "sigma",
         "N",
@@ -869,7 +888,7 @@ pub fn summary_text(cfg: &ComparisonConfig, rows: &[Comparison], out: &str) -> S
     );
     for r in rows {
         let hz = |layer: &str| r.rate_hz_per_layer.get(layer).copied().unwrap_or(f64::NAN);
-        let _ = writeln!(s, 
+        let _ = writeln!(s,
             "{:>9.2e}  {:>6}  {:>8.4}°  {:>8.4}°  {:>8.4}°  {:>9.2e} rad  {:>4}/{:<4}  {:>7.1}/{:>7.1}/{:>7.1}  {:>5.2}",
             r.sigma,
             r.neurons,
@@ -886,7 +905,8 @@ pub fn summary_text(cfg: &ComparisonConfig, rows: &[Comparison], out: &str) -> S
         );
     }
     s.push('\n');
-    let _ = writeln!(s, 
+    let _ = writeln!(
+        s,
         "outputs: {} (comparison.json, raster .npy, figures)",
         out
     );

@@ -4,6 +4,7 @@
 //! and its position, and results are collected in point order).
 
 pub mod balance;
+pub mod dispatch;
 pub mod figures;
 pub mod run_folder;
 pub mod runner;

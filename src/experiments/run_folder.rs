@@ -100,7 +100,12 @@ pub fn differences(a: &serde_json::Value, b: &serde_json::Value, limit: usize) -
                         format!("{path}.{k}")
                     };
                     let null = serde_json::Value::Null;
-                    walk(x.get(k).unwrap_or(&null), y.get(k).unwrap_or(&null), &p, out);
+                    walk(
+                        x.get(k).unwrap_or(&null),
+                        y.get(k).unwrap_or(&null),
+                        &p,
+                        out,
+                    );
                 }
             }
             (Array(x), Array(y)) if x.len() == y.len() => {
@@ -321,7 +326,11 @@ fn is_temp_name(name: &str) -> bool {
 }
 
 fn remove_stale_temps(dir: &Path) -> Result<()> {
-    for folder in [dir.to_path_buf(), dir.join(POINTS_DIR), dir.join(MARKER_DIR)] {
+    for folder in [
+        dir.to_path_buf(),
+        dir.join(POINTS_DIR),
+        dir.join(MARKER_DIR),
+    ] {
         let Ok(entries) = fs::read_dir(&folder) else {
             continue;
         };
@@ -368,9 +377,7 @@ fn clear_spindle_files(dir: &Path) -> Result<()> {
         let _ = fs::remove_dir(&points);
     }
     let marker = dir.join(MARKER_DIR);
-    for name in [IDENTITY_FILE] {
-        let _ = fs::remove_file(marker.join(name));
-    }
+    let _ = fs::remove_file(marker.join(IDENTITY_FILE));
     let _ = fs::remove_dir_all(marker.join(STAGING_DIR));
     Ok(())
 }

@@ -34,8 +34,8 @@ use super::mix_seed;
 use super::run_folder::Stage;
 use super::runner::{Experiment, PointSpec};
 use super::study::{
-    load_study, parse_study, peak_heap_growth, resolved, run_study, study_experiment, study_identity, write_array,
-    write_tally, Shared, Study,
+    load_study, parse_study, peak_heap_growth, resolved, run_study, study_experiment,
+    study_identity, write_array, write_tally, Shared, Study,
 };
 use super::sweep::Setup;
 use crate::analysis::fit::{fit_loglog, LogLogFit};
@@ -645,15 +645,6 @@ impl StudyPrep {
     }
 }
 
-/// Estimated core-seconds of one point: the spiking loop's cost model
-/// ([`super::spiking_half::cost_per_sim_s`]) on the point's network.
-fn point_cost_s(spec: &NetworkSpec, sim_s: f64) -> f64 {
-    let pools = 2 * (spec.afferent.neurons_per_sign + spec.motor.neurons_per_sign);
-    let mut s = spec.clone();
-    s.recurrent.neurons += pools;
-    sim_s * super::spiking_half::cost_per_sim_s(&s)
-}
-
 impl Experiment for ScalingConfig {
     type Point = ScalingPoint;
     type Prepared = StudyPrep;
@@ -688,7 +679,9 @@ impl Experiment for ScalingConfig {
                 key: format!("r{r}_n{i:02}_s{j:03}"),
                 cost_s: self
                     .spec_for(r, self.neurons[i] as usize, 0)
-                    .map_or(1.0, |s| point_cost_s(&s, sim_s)),
+                    .map_or(1.0, |s| {
+                        sim_s * super::spiking_half::cost_per_sim_s(&s, &self.plant.kind)
+                    }),
             })
             .collect()
     }
@@ -709,7 +702,12 @@ impl Experiment for ScalingConfig {
             if p.fell_spiking { ", FELL" } else { "" }
         ))
     }
-    fn summarise(&self, prep: &StudyPrep, points: Vec<ScalingPoint>, computed: usize) -> Result<ScalingOutput> {
+    fn summarise(
+        &self,
+        prep: &StudyPrep,
+        points: Vec<ScalingPoint>,
+        computed: usize,
+    ) -> Result<ScalingOutput> {
         Ok(ScalingOutput {
             rows: summarise(self, &points),
             fits: fit_all(self, &points),

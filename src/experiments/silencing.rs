@@ -522,9 +522,9 @@ impl Experiment for SilencingConfig {
     }
     fn points(&self, _: &StudyPrep) -> Vec<PointSpec> {
         let sim_s = self.sim.warmup_s + self.sim.duration_s;
-        let cost = self
-            .spec_for(0)
-            .map_or(1.0, |s| sim_s * super::spiking_half::cost_per_sim_s(&s));
+        let cost = self.spec_for(0).map_or(1.0, |s| {
+            sim_s * super::spiking_half::cost_per_sim_s(&s, &self.plant.kind)
+        });
         SilencingConfig::points(self)
             .into_iter()
             .map(|(f, j)| PointSpec {
@@ -547,7 +547,12 @@ impl Experiment for SilencingConfig {
             p.survivor_rate_after_hz
         ))
     }
-    fn summarise(&self, prep: &StudyPrep, points: Vec<SilencingPoint>, computed: usize) -> Result<SilencingOutput> {
+    fn summarise(
+        &self,
+        prep: &StudyPrep,
+        points: Vec<SilencingPoint>,
+        computed: usize,
+    ) -> Result<SilencingOutput> {
         let rows = summarise(self, &points);
         // Fractions in increasing order for the two headline numbers.
         let mut by_fraction: Vec<&SilencingRow> = rows.iter().collect();

@@ -6,30 +6,46 @@
 use super::sweep::{aggregate, run_point_with, RunResult, Setup, SigmaRow};
 use crate::config::ExperimentConfig;
 use crate::control::lqg::LqgDesign;
-use crate::error::{Result, SpindleError};
+use crate::error::Result;
 use crate::network::compile::compile_controller;
 use crate::network::controller::{SpikingController, SpikingOptions};
 use crate::network::spec::NetworkSpec;
 
 pub use super::sweep::SpikingHalf;
 
-/// The network spec a `[spiking]` section names (resolved when the config was loaded).
+/// The network a `[spiking]` section runs (resolved when the config was loaded).
 pub fn spec_of(cfg: &ExperimentConfig) -> Result<Option<NetworkSpec>> {
-    let Some(sp) = &cfg.spiking else {
-        return Ok(None);
-    };
-    let spec = sp.spec.clone().ok_or_else(|| {
-        SpindleError::invalid("spiking.network", &sp.network, "was not resolved when the config was loaded")
-    })?;
-    Ok(Some(spec))
+    cfg.spiking
+        .as_ref()
+        .map(crate::config::SpikingSection::network_spec)
+        .transpose()
 }
 
-/// Estimated core-seconds of one spiking closed loop per simulated second: measured on this
-/// engine at ≈ 2.3 s per simulated s for the bicycle network (N = 200 at resolution 0.002)
-/// and ≈ 0.01 s for the CIP default network at N = 1000; scaled by N over the resolution.
-pub fn cost_per_sim_s(spec: &NetworkSpec) -> f64 {
-    let n = spec.recurrent.neurons as f64;
-    (2.3 * (n / 200.0) * (0.002 / spec.recurrent.resolution.max(1e-9)).sqrt()).clamp(1e-3, 1e6)
+/// Estimated core-seconds of one spiking closed loop per simulated second on `plant`.
+///
+/// Cost model, calibrated on this engine by the CIP scaling study (σ = 1e-2, default network,
+/// 15 (rule, N) rows from N = 10 to 100 000) and the bicycle network (N = 200 at ‖Γ‖ = 0.002):
+/// - spikes per second per layer ≈ k / (its decoder norm): k = 21 recurrent, 231 afferent,
+///   86 motor on the CIP (normalised coordinates make k independent of σ and N); the bicycles'
+///   six-state estimator fires ≈ 8× more at the same norm;
+/// - cost per spike ≈ 10 µs (CIP) or 27 µs (bicycles), plus 0.03 µs per unit of the largest
+///   pool (the pools' near-tied candidates), plus 1 ms per simulated second for the plant and
+///   the rate loop.
+///
+/// Within a factor ≈ 2 of every calibration row, which is what a shard plan needs.
+pub fn cost_per_sim_s(spec: &NetworkSpec, plant: &str) -> f64 {
+    let bicycle = plant != "cip";
+    let (rate_factor, per_spike_s) = if bicycle { (8.0, 27e-6) } else { (1.0, 10e-6) };
+    let norm = |v: f64| v.max(1e-12);
+    let spikes = rate_factor
+        * (21.0 / norm(spec.recurrent_decoder_norm())
+            + 231.0 / norm(spec.afferent_decoder())
+            + 86.0 / norm(spec.motor_decoder()));
+    let pool = spec
+        .afferent
+        .neurons_per_sign
+        .max(spec.motor.neurons_per_sign) as f64;
+    (1e-3 + spikes * (per_spike_s + 3e-8 * pool)).min(1e9)
 }
 
 /// The (σ index, seed index) points of the spiking half, grid order.

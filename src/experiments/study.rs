@@ -13,7 +13,7 @@
 //! its thread (nothing inside a point uses rayon), so nothing it allocates is counted
 //! elsewhere. Without the allocator installed the meter reports `None`.
 
-use super::compare::{ComparisonConfig, CompareOutput, COMPARISON_VERSION};
+use super::compare::{CompareOutput, ComparisonConfig, COMPARISON_VERSION};
 use super::run_folder::Stage;
 use crate::config::{
     files, json_of, ConfigText, ControlSection, ExperimentConfig, Files, Kind, PlantSection,
@@ -64,7 +64,11 @@ pub fn from_table<C: Study>(table: toml::Table, origin: &str, files: &Files) -> 
         ));
     }
     if !(s.sigma.is_finite() && s.sigma > 0.0) {
-        return Err(SpindleError::invalid("sigma", s.sigma, "must be finite and > 0"));
+        return Err(SpindleError::invalid(
+            "sigma",
+            s.sigma,
+            "must be finite and > 0",
+        ));
     }
     let mut base = ComparisonConfig {
         version: COMPARISON_VERSION,
@@ -91,8 +95,7 @@ pub fn from_table<C: Study>(table: toml::Table, origin: &str, files: &Files) -> 
 /// Parses study TOML (`kind`, if present, must be the study's); references resolve against
 /// `base_dir` (None: the shipped files only).
 pub fn parse_study<C: Study>(text: &str, origin: &str, base_dir: Option<&Path>) -> Result<C> {
-    let mut table: toml::Table =
-        toml::from_str(text).map_err(|e| files::parse_error(origin, e))?;
+    let mut table: toml::Table = toml::from_str(text).map_err(|e| files::parse_error(origin, e))?;
     if let Some(k) = table.remove("kind") {
         if k.as_str() != Some(C::KIND.name()) {
             return Err(SpindleError::invalid(
@@ -183,7 +186,12 @@ pub fn run_study<E: super::runner::Experiment>(
 ) -> Result<E::Output> {
     let tick = |p: &super::runner::Progress| {
         if let Some(line) = &p.line {
-            progress(&format!("  [{}/{}]{}", p.done, p.total, line.trim_start_matches(' ')));
+            progress(&format!(
+                "  [{}/{}]{}",
+                p.done,
+                p.total,
+                line.trim_start_matches(' ')
+            ));
         }
     };
     let opts = super::runner::RunOptions {
@@ -191,7 +199,7 @@ pub fn run_study<E: super::runner::Experiment>(
         progress: Some(&tick),
         ..Default::default()
     };
-    super::runner::run(exp, out, &opts)?
+    super::runner::run_experiment(exp, out, &opts)?
         .output
         .ok_or_else(|| SpindleError::Usage(format!("{} incomplete", exp.name())))
 }

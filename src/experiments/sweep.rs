@@ -254,8 +254,9 @@ fn summarise(
         proportion_outside: nan_if_empty(stats::fraction_outside(&limit_trace, lo, hi)),
         first_outside_s: stats::first_outside(&limit_trace, lo, hi)
             .map(|i| i as f64 * setup.loop_spec.dt_s),
-        max_limit_joint_deg: stats::max_abs(&limit_trace).to_degrees(),
-        max_torque_nm,
+        // A run that fell during the warm-up recorded nothing: NaN, not a calm 0.
+        max_limit_joint_deg: nan_if_empty(stats::max_abs(&limit_trace).to_degrees()),
+        max_torque_nm: nan_if_empty(max_torque_nm),
         saturated_fraction: nan_if_empty(saturated),
         estimation_error_rms,
         samples: theta.len(),

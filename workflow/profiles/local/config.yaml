@@ -1,0 +1,3 @@
+# Local runs: as many shards at once as --cores allows.
+cores: 2
+latency-wait: 5
