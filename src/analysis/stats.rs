@@ -27,6 +27,21 @@ pub fn fraction_outside(x: &[f64], lo: f64, hi: f64) -> f64 {
     x.iter().filter(|v| **v < lo || **v > hi).count() as f64 / x.len() as f64
 }
 
+/// Fraction of a recorded period of `period_samples` samples spent outside [lo, hi] when only
+/// the first `x.len()` were recorded (the run fell): the samples after the fall count as
+/// outside, so a run that falls earlier is never "more inside". NaN for an empty period.
+pub fn fraction_of_period_outside(x: &[f64], lo: f64, hi: f64, period_samples: usize) -> f64 {
+    if period_samples == 0 {
+        return f64::NAN;
+    }
+    let recorded = x.len().min(period_samples);
+    let outside = x[..recorded]
+        .iter()
+        .filter(|v| **v < lo || **v > hi)
+        .count();
+    (outside + period_samples - recorded) as f64 / period_samples as f64
+}
+
 /// Index of the first sample outside [lo, hi].
 pub fn first_outside(x: &[f64], lo: f64, hi: f64) -> Option<usize> {
     x.iter().position(|v| *v < lo || *v > hi)
@@ -74,5 +89,15 @@ mod tests {
         assert!((rmsd_about_mean(&x) - 2.0 / 2f64.sqrt()).abs() < 1e-9);
         assert!((rmsd_about(&x, 5.0) - 2.0 / 2f64.sqrt()).abs() < 1e-9);
         assert!((fraction_outside(&x, -1e9, 6.0) - 0.333).abs() < 0.01);
+    }
+
+    #[test]
+    fn fallen_samples_count_as_outside() {
+        // 4 of 10 recorded, one of them outside: 1 + 6 fallen = 7 of 10.
+        let x = [0.0, 0.5, 2.0, 0.1];
+        assert_eq!(fraction_of_period_outside(&x, -1.0, 1.0, 10), 0.7);
+        assert_eq!(fraction_of_period_outside(&[], -1.0, 1.0, 10), 1.0);
+        assert_eq!(fraction_of_period_outside(&x, -1.0, 1.0, 4), 0.25);
+        assert!(fraction_of_period_outside(&x, -1.0, 1.0, 0).is_nan());
     }
 }

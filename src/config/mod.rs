@@ -44,6 +44,14 @@ pub const SHIPPED_EXPERIMENTS: &[(&str, &str)] = &[
         include_str!("../../experiments/fig4_sdp.toml"),
     ),
     (
+        "fig4_bdp_paper.toml",
+        include_str!("../../experiments/fig4_bdp_paper.toml"),
+    ),
+    (
+        "fig4_sdp_paper.toml",
+        include_str!("../../experiments/fig4_sdp_paper.toml"),
+    ),
+    (
         "fig4_bdp_steer_unsaturated.toml",
         include_str!("../../experiments/fig4_bdp_steer_unsaturated.toml"),
     ),
@@ -117,6 +125,10 @@ pub struct PlantSection {
     /// it a lot, so both are reported).
     #[serde(default)]
     pub steer_saturation: Option<bool>,
+    /// Bicycles: override the parameter file's `pelvic_torque` (`paper_literal` is Eq. 12 as
+    /// printed, [0; T_θ]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pelvic_torque: Option<sdp::PelvicTorque>,
 }
 
 /// LQG settings.
@@ -174,7 +186,7 @@ pub struct SweepSection {
     pub per_decade: u32,
     /// Repetitions per σ, each with its own noise stream.
     pub seeds: u32,
-    /// Base seed; every run's stream is derived from it and the run's grid position.
+    /// Base seed; every run's stream is derived from it and the run's seed index (not σ).
     pub seed: u64,
 }
 
@@ -363,6 +375,13 @@ impl ExperimentConfig {
                         "only bicycles have a steering torque",
                     ));
                 }
+                if self.plant.pelvic_torque.is_some() {
+                    return Err(SpindleError::invalid(
+                        "plant.pelvic_torque",
+                        "set",
+                        "only bicycles have a pelvic joint",
+                    ));
+                }
                 AnyPlant::Cip(load_cip_text(&text, &origin)?)
             }
             "bdp" => {
@@ -370,12 +389,18 @@ impl ExperimentConfig {
                 if let Some(on) = saturation {
                     p.rider.steer_saturation = on;
                 }
+                if let Some(t) = self.plant.pelvic_torque {
+                    p.rider.pelvic_torque = t;
+                }
                 AnyPlant::Bdp(Box::new(p.validate()?))
             }
             _ => {
                 let mut p = sdp::parse_sdp(&text, &origin)?.params().clone();
                 if let Some(on) = saturation {
                     p.rider.steer_saturation = on;
+                }
+                if let Some(t) = self.plant.pelvic_torque {
+                    p.rider.pelvic_torque = t;
                 }
                 AnyPlant::Sdp(Box::new(p.validate()?))
             }

@@ -298,12 +298,12 @@ fn rows_csv(rows: &[SigmaRow]) -> String {
         "sigma,runs,rmsd_deg_mean,rmsd_deg_sd,rmsd_target_deg_mean,rmsd_target_deg_sd,\
          proportion_outside_mean,proportion_outside_sd,left_limit_fraction,fell_fraction,\
          max_torque_nm,max_limit_joint_deg_mean,saturated_fraction_mean,\
-         estimation_error_theta_deg_mean\n",
+         estimation_error_theta_deg_mean,proportion_outside_prefall_mean\n",
     );
     for r in rows {
         let _ = writeln!(
             csv,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             r.sigma,
             r.runs,
             r.rmsd_deg_mean,
@@ -317,7 +317,8 @@ fn rows_csv(rows: &[SigmaRow]) -> String {
             r.max_torque_nm,
             r.max_limit_joint_deg_mean,
             r.saturated_fraction_mean,
-            r.estimation_error_theta_deg_mean
+            r.estimation_error_theta_deg_mean,
+            r.proportion_outside_prefall_mean
         );
     }
     csv
@@ -327,12 +328,12 @@ fn runs_csv(runs: &[RunResult]) -> String {
     let mut csv = String::from(
         "sigma,seed_index,seed,fell,fall_time_s,rmsd_deg,rmsd_target_deg,mean_angle_deg,\
          proportion_outside,first_outside_s,max_limit_joint_deg,max_torque_nm,saturated_fraction,\
-         samples,ode_steps\n",
+         samples,ode_steps,proportion_outside_prefall\n",
     );
     for r in runs {
         let _ = writeln!(
             csv,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             r.sigma,
             r.seed_index,
             r.seed,
@@ -347,7 +348,8 @@ fn runs_csv(runs: &[RunResult]) -> String {
             r.max_torque_nm,
             r.saturated_fraction,
             r.samples,
-            r.ode_steps
+            r.ode_steps,
+            r.proportion_outside_prefall
         );
     }
     csv

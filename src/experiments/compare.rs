@@ -27,7 +27,7 @@
 //! ```
 
 use super::balance::{finish_staging, staging_dir};
-use super::mix_seed;
+use super::sweep::noise_seed;
 use super::sweep::Setup;
 use crate::analysis::stats;
 use crate::config::{
@@ -77,7 +77,8 @@ pub struct ComparisonConfig {
     #[serde(default)]
     pub neurons: Option<Vec<i64>>,
     pub sigmas: Vec<f64>,
-    /// Base seed; σ index i uses mix_seed(seed, i, 0) for every N and both controllers.
+    /// Base seed; every σ, N and both controllers use the noise of seed index 0
+    /// (common random numbers: σ only scales it).
     pub seed: u64,
     pub plant: PlantSection,
     pub control: ControlSection,
@@ -336,7 +337,8 @@ pub struct Comparison {
     pub torque_max_nm_spiking: f64,
     pub saturated_fraction_rate: f64,
     pub saturated_fraction_spiking: f64,
-    /// Fraction of recorded time outside the critical interval.
+    /// Fraction of the recorded period outside the critical interval (fallen time counts as
+    /// outside).
     pub proportion_outside_rate: f64,
     pub proportion_outside_spiking: f64,
     /// Spikes per neuron per second after the warm-up, by layer name.
@@ -505,6 +507,7 @@ pub fn compare_point(
     };
     let (tr_r, tm_r, sf_r) = torque(&rec_r);
     let (tr_s, tm_s, sf_s) = torque(&rec_s);
+    let period = (ls.duration_s / ls.dt_s).round() as usize;
     let limit_r = rec_r.state_column(setup.limit_joint);
     let limit_s = rec_s.state_column(setup.limit_joint);
     let layers = ctl.spiking.layer_stats();
@@ -542,14 +545,8 @@ pub fn compare_point(
         torque_max_nm_spiking: tm_s,
         saturated_fraction_rate: sf_r,
         saturated_fraction_spiking: sf_s,
-        proportion_outside_rate: nan_if(
-            limit_r.is_empty(),
-            stats::fraction_outside(&limit_r, lo, hi),
-        ),
-        proportion_outside_spiking: nan_if(
-            limit_s.is_empty(),
-            stats::fraction_outside(&limit_s, lo, hi),
-        ),
+        proportion_outside_rate: stats::fraction_of_period_outside(&limit_r, lo, hi, period),
+        proportion_outside_spiking: stats::fraction_of_period_outside(&limit_s, lo, hi, period),
         rate_hz_per_layer: layer_map(&layers, |s| s.rate_hz),
         silent_fraction_per_layer: layer_map(&layers, |s| s.silent_fraction),
         neurons_per_layer: layer_map(&layers, |s| s.neurons),
@@ -596,7 +593,7 @@ pub fn run_comparison(cfg: &ComparisonConfig, out: Option<&Path>) -> Result<Vec<
                 &designs[i],
                 &sp,
                 cfg.sigmas[i],
-                mix_seed(cfg.seed, i as u64, 0),
+                noise_seed(cfg.seed, 0),
                 silencing,
                 cfg.output.raster_window_s,
             )

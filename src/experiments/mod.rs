@@ -1,6 +1,6 @@
 //! Experiments: σ sweeps over seeds, run in parallel, reproducible from the seed at any
-//! thread count (every run owns a noise stream derived from the base seed and its grid
-//! position, and results are collected in grid order).
+//! thread count (every run owns a noise stream derived from the base seed and its seed
+//! index, which σ only scales, and results are collected in grid order).
 
 pub mod balance;
 pub mod figures;

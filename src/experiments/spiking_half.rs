@@ -1,11 +1,11 @@
 //! The spiking half of a balance sweep (`[spiking]` in the experiment config): selected
 //! (σ, seed) points of the rate sweep rerun with the compiled spike coding network on the
-//! same noise (the noise stream depends on the grid position only), summarised per σ in the
-//! same rows as the rate runs.
+//! same noise (the noise stream depends on the seed index only, σ scales it), summarised per
+//! σ in the same rows as the rate runs.
 
 use super::compare::resolve_network;
 use super::store::PointStore;
-use super::sweep::{aggregate, run_point_with, RunResult, Setup, SigmaRow};
+use super::sweep::{aggregate, noise_seed, run_point_with, RunResult, Setup, SigmaRow};
 use crate::config::ExperimentConfig;
 use crate::error::Result;
 use crate::network::compile::compile_controller;
@@ -83,7 +83,8 @@ pub fn run(
     let runs: Vec<RunResult> = pts
         .par_iter()
         .map(|&(i, k)| {
-            if let Some(done) = store.as_ref().map(|s| s.load(i, k)).transpose()?.flatten() {
+            let stored = store.as_ref().map(|s| s.load(i, k)).transpose()?.flatten();
+            if let Some(done) = stored.filter(|r| r.seed == noise_seed(cfg.sweep.seed, k)) {
                 progress();
                 return Ok(done);
             }

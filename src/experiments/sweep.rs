@@ -127,8 +127,14 @@ pub struct RunResult {
     /// RMSD of the balance angle about the target (deg).
     pub rmsd_target_deg: f64,
     pub mean_angle_deg: f64,
-    /// Fraction of recorded time the limit joint spent outside its interval.
+    /// Fraction of the recorded period (`sim.duration_s` after the warm-up) the limit joint
+    /// spent outside its interval; time after a fall counts as outside (the paper's
+    /// "proportion of the time").
     pub proportion_outside: f64,
+    /// The same over the samples before a fall only (NaN if none): not the paper's measure,
+    /// kept to show what a fall hides.
+    #[serde(default = "nan")]
+    pub proportion_outside_prefall: f64,
     /// First time outside the limit interval (s from the start of recording).
     pub first_outside_s: Option<f64>,
     /// Largest |limit joint angle| (deg): CIP lean, bicycle steer.
@@ -165,8 +171,16 @@ pub fn run_point(
     )
 }
 
-/// Runs one (σ, seed) point with any controller: the noise depends on the grid position
-/// only, so every controller at a point sees the same realisation.
+/// The noise stream of seed index `seed_index`: it depends on (base seed, seed index) only,
+/// never on σ or where σ sits in the grid. σ only scales the standard normals drawn from it
+/// (common random numbers), so every σ of every grid sees the same realisations and a finer
+/// or shifted grid refines a curve instead of redrawing it.
+pub fn noise_seed(base: u64, seed_index: usize) -> u64 {
+    mix_seed(base, 0, seed_index as u64)
+}
+
+/// Runs one (σ, seed) point with any controller: the noise depends on the seed index only,
+/// so every controller and every σ at that seed index sees the same realisation.
 pub fn run_point_with<C: Controller>(
     cfg: &ExperimentConfig,
     setup: &Setup,
@@ -176,7 +190,7 @@ pub fn run_point_with<C: Controller>(
     sigma: f64,
     mut controller: C,
 ) -> Result<RunResult> {
-    let seed = mix_seed(cfg.sweep.seed, sigma_index as u64, seed_index as u64);
+    let seed = noise_seed(cfg.sweep.seed, seed_index);
     let x_bar = design.equilibrium(&setup.target)?;
     let mut noise = NoiseSource::new(&design.noise, seed);
     let n = setup.plant.dof();
@@ -219,6 +233,7 @@ fn summarise(
         .plant
         .balance_angle(&setup.target.as_slice()[..n_joints]);
     let nan_if_empty = |v: f64| if theta.is_empty() { f64::NAN } else { v };
+    let period = (setup.loop_spec.duration_s / setup.loop_spec.dt_s).round() as usize;
     let limits = setup.plant.torque_limits_nm();
     let max_torque_nm = (0..limits.len())
         .map(|j| stats::max_abs(&rec.command_column(j)))
@@ -244,7 +259,8 @@ fn summarise(
         rmsd_deg: nan_if_empty(stats::rmsd_about_mean(&theta).to_degrees()),
         rmsd_target_deg: nan_if_empty(stats::rmsd_about(&theta, target_angle).to_degrees()),
         mean_angle_deg: nan_if_empty(stats::mean(&theta).to_degrees()),
-        proportion_outside: nan_if_empty(stats::fraction_outside(&limit_trace, lo, hi)),
+        proportion_outside: stats::fraction_of_period_outside(&limit_trace, lo, hi, period),
+        proportion_outside_prefall: nan_if_empty(stats::fraction_outside(&limit_trace, lo, hi)),
         first_outside_s: stats::first_outside(&limit_trace, lo, hi)
             .map(|i| i as f64 * setup.loop_spec.dt_s),
         max_limit_joint_deg: stats::max_abs(&limit_trace).to_degrees(),
@@ -267,9 +283,12 @@ pub struct SigmaRow {
     pub rmsd_deg_sd: f64,
     pub rmsd_target_deg_mean: f64,
     pub rmsd_target_deg_sd: f64,
-    /// Over all runs (a fallen run counts its recorded part).
+    /// Over all runs, of the whole recorded period (fallen time counts as outside).
     pub proportion_outside_mean: f64,
     pub proportion_outside_sd: f64,
+    /// Mean over runs of the pre-fall proportion (a fallen run counts its recorded part only;
+    /// not monotone in σ, not the paper's measure).
+    pub proportion_outside_prefall_mean: f64,
     /// Fraction of seeds whose limit joint left its interval at least once after the warm-up
     /// (CIP: the CoG left the area of support; bicycle: the steer exceeded the critical angle).
     pub left_limit_fraction: f64,
@@ -315,6 +334,9 @@ pub fn aggregate(sigmas: &[f64], runs: &[RunResult]) -> Vec<SigmaRow> {
                 rmsd_target_deg_sd: stats::sample_sd(&rmsd_t),
                 proportion_outside_mean: mean_or_nan(&outside),
                 proportion_outside_sd: stats::sample_sd(&outside),
+                proportion_outside_prefall_mean: mean_or_nan(&pick(&here, |r| {
+                    r.proportion_outside_prefall
+                })),
                 left_limit_fraction: here.iter().filter(|r| r.first_outside_s.is_some()).count()
                     as f64
                     / n,
@@ -384,7 +406,9 @@ pub fn run_sweep_stored(
         .par_iter()
         .enumerate()
         .map(|(k, &(i, j))| {
-            if let Some(r) = store.map(|s| s.load(i, j)).transpose()?.flatten() {
+            // A point stored under another noise scheme (its seed differs) is recomputed.
+            let stored = store.map(|s| s.load(i, j)).transpose()?.flatten();
+            if let Some(r) = stored.filter(|r| r.seed == noise_seed(cfg.sweep.seed, j)) {
                 progress();
                 return Ok(Some(r));
             }
@@ -414,6 +438,10 @@ pub fn run_sweep_stored(
         total_points: points.len(),
         computed: computed.into_inner(),
     })
+}
+
+fn nan() -> f64 {
+    f64::NAN
 }
 
 /// serde adaptor: a u64 as a decimal string.
