@@ -1,5 +1,6 @@
 //! Measures computed from recorded runs: RMSD, time outside limits, spectra, spike statistics.
 
 pub mod fit;
+pub mod intervals;
 pub mod psd;
 pub mod stats;
