@@ -359,6 +359,46 @@ fn progress_bar(total: u64) -> indicatif::ProgressBar {
     }
 }
 
+/// The interval statistics, each rounded to the digits its interval supports.
+fn print_statistics(st: &spindle::experiments::fig_stats::Statistics, event: &str) {
+    let q = |e: &Option<spindle::analysis::intervals::Estimate>| {
+        e.as_ref()
+            .map(|e| e.quote())
+            .unwrap_or_else(|| "not reached on this grid".into())
+    };
+    println!("statistics over seeds (estimate [95 % interval]):");
+    println!(
+        "  fall probability of one run crosses 50 % at sigma = {}",
+        q(&st.first_lost_sigma)
+    );
+    for f in &st.first_fall_sigma_for_runs {
+        println!(
+            "  first fall among {:>2} runs (median) at sigma = {}",
+            f.runs,
+            f.sigma.quote()
+        );
+    }
+    println!(
+        "  largest controlled RMSD (median over seeds) = {} deg",
+        q(&st.largest_controlled_rmsd_deg)
+    );
+    println!(
+        "  expected proportion of time outside reaches 1 % at sigma = {}",
+        q(&st.outside_1pct_sigma)
+    );
+    for x in &st.first_exit.sigma_for_runs {
+        println!(
+            "  {event} (median over {:>2} runs x {} s) at sigma = {}{}",
+            x.runs,
+            st.first_exit.duration_s,
+            q(&x.sigma),
+            x.rmsd_deg
+                .map(|d| format!(", RMSD {d:.2} deg"))
+                .unwrap_or_default()
+        );
+    }
+}
+
 fn print_report(r: &balance::BalanceReport, out: &std::path::Path) {
     let (lo, hi) = r.limit_interval_rad;
     let bicycle = r.plant != "cip";
@@ -422,6 +462,7 @@ fn print_report(r: &balance::BalanceReport, out: &std::path::Path) {
         .map(|row| row.rmsd_deg_mean)
         .fold(f64::NAN, f64::max);
     println!("largest RMSD with no fall: {largest:.3} deg");
+    print_statistics(&r.statistics, event);
     println!(
         "example sigma (PSD, trace): {:.3e}, RMSD {:.3} deg, PSD peak {}, mean frequency {}",
         r.example_sigma,

@@ -25,7 +25,8 @@ pub struct BalanceReport {
     pub limit_joint: String,
     /// The limit joint's interval (CIP: critical interval; bicycle: ± critical steer angle).
     pub limit_interval_rad: (f64, f64),
-    /// Smallest σ at which some seed left the limit interval (CIP: the CoG left the AoS).
+    /// Smallest grid σ at which some seed left the limit interval (CIP: the CoG left the AoS).
+    /// Depends on the seed count and the duration: see `first_exit` for the statistic.
     pub critical_sigma: Option<f64>,
     /// Mean RMSD about the run mean at the critical σ (deg).
     pub rmsd_deg_at_critical: Option<f64>,
@@ -36,8 +37,12 @@ pub struct BalanceReport {
     pub psd_peak_hz: Option<f64>,
     /// Mean frequency of the PSD, ∫f P df / ∫P df, a standard posturography measure (Hz).
     pub psd_mean_frequency_hz: Option<f64>,
-    /// Smallest σ at which a run fell.
+    /// Smallest grid σ at which a run fell (depends on the seed count: see
+    /// `first_lost_sigma` and `first_fall_sigma_for_runs`).
     pub first_fall_sigma: Option<f64>,
+    /// Statistics with intervals over seeds (module `fig_stats`), as top-level keys.
+    #[serde(flatten)]
+    pub statistics: super::fig_stats::Statistics,
     pub rows: Vec<SigmaRow>,
     pub wall_s: f64,
     pub started_utc: String,
@@ -200,6 +205,7 @@ fn report(cfg: &ExperimentConfig, setup: &Setup, sweep: &SweepOutput) -> Result<
         psd_peak_hz,
         psd_mean_frequency_hz,
         first_fall_sigma: rows.iter().find(|r| r.fell_fraction > 0.0).map(|r| r.sigma),
+        statistics: super::fig_stats::compute(cfg, sweep),
         rows: rows.clone(),
         wall_s: 0.0,
         started_utc: String::new(),

@@ -3,6 +3,7 @@
 //! index, which σ only scales, and results are collected in grid order).
 
 pub mod balance;
+pub mod fig_stats;
 pub mod figures;
 pub mod spiking_half;
 pub mod store;
