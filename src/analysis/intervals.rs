@@ -207,7 +207,8 @@ pub fn fit_threshold_quantile(data: &[Censored], p: f64, min_scale: f64) -> Opti
         .collect();
     let any_failed = data.iter().any(|c| c.hi.is_finite());
     let any_survived = data.iter().any(|c| c.lo.is_finite());
-    if finite.is_empty() || !any_failed || !any_survived || !(0.0 < p && p < 1.0) {
+    let p_ok = 0.0 < p && p < 1.0;
+    if finite.is_empty() || !any_failed || !any_survived || !p_ok {
         return None;
     }
     // Seeds censored to the same grid cell share one term (grids have few cells).
@@ -438,6 +439,130 @@ pub fn poisson_rate(events: u64, exposure: f64) -> Option<Estimate> {
     })
 }
 
+/// First exits of a stationary Gaussian balance angle with spread s from a boundary b come
+/// at Rice's rate ν₀ exp(−b²/2s²); with s² ∝ σ (RMSD ∝ √σ) that is λ(σ) = exp(a − c/σ).
+/// Fitted by Poisson maximum likelihood to exits counted against time at risk at every σ
+/// (zero counts included, so the fit reaches below the first σ with an exit).
+#[derive(Clone, Debug, PartialEq)]
+pub struct RiceRate {
+    /// ln of the rate's σ → ∞ limit (per second).
+    pub a: f64,
+    /// Decay constant (units of σ).
+    pub c: f64,
+    sigma: Vec<f64>,
+    events: Vec<f64>,
+    exposure: Vec<f64>,
+}
+
+impl RiceRate {
+    /// Fits to (σ_i, events_i, exposure_i); `None` without an event or without a σ free of
+    /// events (then the data cannot place the rise).
+    pub fn fit(sigma: &[f64], events: &[u64], exposure: &[f64]) -> Option<RiceRate> {
+        let total: u64 = events.iter().sum();
+        if total == 0 || sigma.is_empty() {
+            return None;
+        }
+        let mut r = RiceRate {
+            a: 0.0,
+            c: 0.0,
+            sigma: sigma.to_vec(),
+            events: events.iter().map(|k| *k as f64).collect(),
+            exposure: exposure.to_vec(),
+        };
+        let (g_lo, g_hi) = r.c_range();
+        let (g, _) = maximise(|g| r.profile_a(g.exp()).1, g_lo, g_hi, 80);
+        r.c = g.exp();
+        r.a = r.profile_a(r.c).0;
+        Some(r)
+    }
+
+    fn c_range(&self) -> (f64, f64) {
+        let lo = self.sigma.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = self.sigma.iter().copied().fold(0.0, f64::max);
+        ((lo * 1e-3).ln(), (hi * 1e3).ln())
+    }
+
+    fn log_likelihood(&self, a: f64, c: f64) -> f64 {
+        (0..self.sigma.len())
+            .map(|i| {
+                let ln_rate = a - c / self.sigma[i];
+                self.events[i] * ln_rate - self.exposure[i] * ln_rate.exp()
+            })
+            .sum()
+    }
+
+    /// The best a for a given c (closed form) and the log-likelihood there.
+    fn profile_a(&self, c: f64) -> (f64, f64) {
+        let k: f64 = self.events.iter().sum();
+        let w: f64 = (0..self.sigma.len())
+            .map(|i| self.exposure[i] * (-c / self.sigma[i]).exp())
+            .sum();
+        let a = if w > 0.0 { (k / w).ln() } else { f64::INFINITY };
+        let a = a.min(700.0);
+        (a, self.log_likelihood(a, c))
+    }
+
+    /// The fitted rate at σ (per second).
+    pub fn rate(&self, sigma: f64) -> f64 {
+        (self.a - self.c / sigma).exp()
+    }
+
+    /// The σ at which the expected number of first exits over `exposure` is ln 2 (the median
+    /// first exit), with its 95 % profile-likelihood interval. `None` if the fitted rate never
+    /// gets that high.
+    pub fn sigma_for_exposure(&self, exposure: f64, n: usize) -> Option<Estimate> {
+        let target = (2f64.ln() / exposure).ln();
+        if self.a <= target {
+            return None;
+        }
+        let est = self.c / (self.a - target);
+        let (g_lo, g_hi) = self.c_range();
+        // Profile over c with a tied to the σ under test: a = target + c/σ.
+        let profile = |ln_sigma: f64| -> f64 {
+            let sig = ln_sigma.exp();
+            maximise(
+                |g| {
+                    let c = g.exp();
+                    self.log_likelihood(target + c / sig, c)
+                },
+                g_lo,
+                g_hi,
+                80,
+            )
+            .1
+        };
+        let l_max = self.log_likelihood(self.a, self.c);
+        let cut = l_max - CHI2_1_95 / 2.0;
+        let x_hat = est.ln();
+        let crossing = |limit: f64| -> Option<f64> {
+            if profile(limit) > cut {
+                return None;
+            }
+            let (mut a, mut b) = (x_hat, limit);
+            for _ in 0..40 {
+                let m = 0.5 * (a + b);
+                if profile(m) > cut {
+                    a = m;
+                } else {
+                    b = m;
+                }
+            }
+            Some((0.5 * (a + b)).exp())
+        };
+        let span = 1e3f64.ln();
+        Some(Estimate {
+            estimate: est,
+            ci_low: crossing(x_hat - span),
+            ci_high: crossing(x_hat + span),
+            level: 0.95,
+            method: "Rice-form exit rate exp(a - c/sigma) fitted by Poisson likelihood to first \
+                     exits per time at risk; sigma where rate x exposure = ln 2; profile-likelihood \
+                     interval",
+            n,
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -612,6 +737,39 @@ mod tests {
             .count() as f64
             / reps as f64;
         assert!(covered >= 0.94, "coverage {covered}");
+    }
+
+    #[test]
+    fn rice_rate_interval_covers_the_known_first_exit_sigma() {
+        // λ(σ) = exp(a − c/σ) with a = ln 0.5 /s, c = 0.3; 8 runs × 60 s at each of 17 σ on a
+        // 4-per-decade grid; the median first exit over 64 × 60 s is at c/(a − ln(ln 2/S)).
+        let (a, c) = (0.5f64.ln(), 0.3);
+        let sigma: Vec<f64> = (0..17).map(|i| 1e-2 * 10f64.powf(i as f64 / 4.0)).collect();
+        let exposure_s = 64.0 * 60.0;
+        let truth = c / (a - (2f64.ln() / exposure_s).ln());
+        let mut rng = ChaCha8Rng::seed_from_u64(21);
+        let reps = 300;
+        let mut covered = 0;
+        for _ in 0..reps {
+            let exposure: Vec<f64> = vec![480.0; sigma.len()];
+            let events: Vec<u64> = sigma
+                .iter()
+                .map(|s| {
+                    let m = 480.0 * (a - c / s).exp();
+                    rand_distr::Poisson::new(m.max(1e-12))
+                        .unwrap()
+                        .sample(&mut rng) as u64
+                })
+                .collect();
+            let fit = RiceRate::fit(&sigma, &events, &exposure).unwrap();
+            let e = fit.sigma_for_exposure(exposure_s, 8).unwrap();
+            covered += (e.ci_low.is_some_and(|l| l <= truth)
+                && e.ci_high.is_some_and(|h| truth <= h)) as usize;
+        }
+        let cov = covered as f64 / reps as f64;
+        eprintln!("Rice first-exit coverage {cov}");
+        assert!((0.92..=0.98).contains(&cov), "coverage {cov}");
+        assert!(RiceRate::fit(&sigma, &[0; 17], &[480.0; 17]).is_none());
     }
 
     #[test]

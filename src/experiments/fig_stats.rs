@@ -19,14 +19,16 @@
 //! - `first_exit`: the CoG's first exit from the area of support (bicycle: the steer's first
 //!   pass beyond the critical angle) is a rare event whose first σ falls as seeds × duration
 //!   grow. Per σ, first exits are counted against the recorded time at risk (until the exit,
-//!   a fall or the end), giving an exit rate λ(σ) per second with its exact Poisson interval;
+//!   a fall or the end), giving an exit rate λ(σ) per second with its exact Poisson interval.
+//!   Rice's formula for a Gaussian angle with RMSD² ∝ σ gives λ(σ) = exp(a − c/σ), fitted by
+//!   Poisson likelihood to every σ up to where half the runs exit (zero counts included);
 //!   the median first exit over an exposure of S seconds (n runs × duration) is at the σ where
-//!   λ(σ) S = ln 2, reported for several n.
+//!   λ(σ) S = ln 2, reported for several n with a profile-likelihood interval.
 
 use super::sweep::{RunResult, SweepOutput};
 use crate::analysis::intervals::{
-    crossing_bootstrap, first_crossing, fit_threshold_quantile, median_interval, poisson_rate,
-    Censored, Estimate,
+    crossing_bootstrap, fit_threshold_quantile, median_interval, poisson_rate, Censored, Estimate,
+    RiceRate,
 };
 use crate::config::ExperimentConfig;
 use serde::Serialize;
@@ -68,8 +70,19 @@ pub struct FirstExit {
     pub duration_s: f64,
     /// Per σ: first exits, time at risk, and the exit rate.
     pub rates: Vec<ExitRate>,
+    /// λ(σ) = exp(a − c/σ) fitted to the rare-exit part of `rates` (Rice's formula with
+    /// RMSD² ∝ σ); `null` if no run exited.
+    pub rate_fit: Option<RateFit>,
     /// The median σ of the first exit over n runs (exposure n × duration), for several n.
     pub sigma_for_runs: Vec<ExitAtExposure>,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct RateFit {
+    /// a: ln of the rate's large-σ limit (per second).
+    pub ln_rate_limit_per_s: f64,
+    /// c (units of σ).
+    pub c_sigma: f64,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -86,7 +99,7 @@ pub struct ExitRate {
 pub struct ExitAtExposure {
     pub runs: usize,
     pub exposure_s: f64,
-    /// σ where λ(σ) × exposure = ln 2; the interval from the rate's interval bounds.
+    /// σ where the fitted λ(σ) × exposure = ln 2; profile-likelihood interval.
     pub sigma: Option<Estimate>,
     /// Mean RMSD (deg) of the upright runs, interpolated at that σ (log–log).
     pub rmsd_deg: Option<f64>,
@@ -228,20 +241,21 @@ fn first_exit(cfg: &ExperimentConfig, sweep: &SweepOutput, dt_s: f64) -> FirstEx
             })
         })
         .collect();
-    let ln_s: Vec<f64> = rates.iter().map(|r| r.sigma.ln()).collect();
-    let ln_rate = |pick: &dyn Fn(&Estimate) -> Option<f64>| -> Vec<f64> {
-        rates
+    // Rice's form holds while exits are rare: fit up to the first σ where half the runs exit.
+    let rare = rates
+        .iter()
+        .position(|r| 2 * r.exits >= r.runs)
+        .map_or(rates.len(), |i| i + 1);
+    let fit = RiceRate::fit(
+        &rates[..rare].iter().map(|r| r.sigma).collect::<Vec<_>>(),
+        &rates[..rare]
             .iter()
-            .map(|r| match pick(&r.rate_per_s) {
-                Some(v) if v > 0.0 => v.ln(),
-                _ => f64::NAN,
-            })
-            .collect()
-    };
-    let (mid, low, high) = (
-        ln_rate(&|e| Some(e.estimate)),
-        ln_rate(&|e| e.ci_low),
-        ln_rate(&|e| e.ci_high),
+            .map(|r| r.exits as u64)
+            .collect::<Vec<_>>(),
+        &rates[..rare]
+            .iter()
+            .map(|r| r.exposure_s)
+            .collect::<Vec<_>>(),
     );
     let rmsd: Vec<(f64, f64)> = sweep
         .rows
@@ -253,18 +267,9 @@ fn first_exit(cfg: &ExperimentConfig, sweep: &SweepOutput, dt_s: f64) -> FirstEx
         .into_iter()
         .map(|runs| {
             let exposure_s = runs as f64 * duration_s;
-            let level = (2f64.ln() / exposure_s).ln();
-            let at = |curve: &[f64]| first_crossing(&ln_s, curve, level).map(f64::exp);
-            // A rate that exits over the whole grid: the exit lies beyond its top.
-            let sigma = at(&mid).map(|estimate| Estimate {
-                estimate,
-                ci_low: at(&high),
-                ci_high: at(&low),
-                level: 0.95,
-                method: "sigma where the first-exit rate times exposure = ln 2; bounds from the \
-                         rate's exact Poisson interval at each sigma",
-                n: cfg.sweep.seeds as usize,
-            });
+            let sigma = fit
+                .as_ref()
+                .and_then(|f| f.sigma_for_exposure(exposure_s, cfg.sweep.seeds as usize));
             let rmsd_deg = sigma
                 .as_ref()
                 .and_then(|e| interpolate(&rmsd, e.estimate.ln()).map(f64::exp));
@@ -278,6 +283,10 @@ fn first_exit(cfg: &ExperimentConfig, sweep: &SweepOutput, dt_s: f64) -> FirstEx
         .collect();
     FirstExit {
         duration_s,
+        rate_fit: fit.map(|f| RateFit {
+            ln_rate_limit_per_s: f.a,
+            c_sigma: f.c,
+        }),
         rates,
         sigma_for_runs,
     }
