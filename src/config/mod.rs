@@ -49,6 +49,14 @@ pub const SHIPPED_EXPERIMENTS: &[(&str, &str)] = &[
         include_str!("../../experiments/fig4_sdp.toml"),
     ),
     (
+        "fig4_bdp_paper.toml",
+        include_str!("../../experiments/fig4_bdp_paper.toml"),
+    ),
+    (
+        "fig4_sdp_paper.toml",
+        include_str!("../../experiments/fig4_sdp_paper.toml"),
+    ),
+    (
         "fig4_bdp_steer_unsaturated.toml",
         include_str!("../../experiments/fig4_bdp_steer_unsaturated.toml"),
     ),
@@ -171,6 +179,10 @@ pub struct PlantSection {
     /// loaded (None: read `file` when needed, or use the shipped file).
     #[serde(skip)]
     pub resolved: Option<(String, String)>,
+    /// Bicycles: override the parameter file's `pelvic_torque` (`paper_literal` is Eq. 12 as
+    /// printed, [0; T_θ]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pelvic_torque: Option<sdp::PelvicTorque>,
 }
 
 impl PlantSection {
@@ -258,7 +270,7 @@ pub struct SweepSection {
     pub per_decade: u32,
     /// Repetitions per σ, each with its own noise stream.
     pub seeds: u32,
-    /// Base seed; every run's stream is derived from it and the run's grid position.
+    /// Base seed; every run's stream is derived from it and the run's seed index (not σ).
     pub seed: u64,
 }
 
@@ -525,6 +537,13 @@ impl ExperimentConfig {
                         "only bicycles have a steering torque",
                     ));
                 }
+                if self.plant.pelvic_torque.is_some() {
+                    return Err(SpindleError::invalid(
+                        "plant.pelvic_torque",
+                        "set",
+                        "only bicycles have a pelvic joint",
+                    ));
+                }
                 AnyPlant::Cip(load_cip_text(&text, &origin)?)
             }
             "bdp" => {
@@ -532,12 +551,18 @@ impl ExperimentConfig {
                 if let Some(on) = saturation {
                     p.rider.steer_saturation = on;
                 }
+                if let Some(t) = self.plant.pelvic_torque {
+                    p.rider.pelvic_torque = t;
+                }
                 AnyPlant::Bdp(Box::new(p.validate()?))
             }
             _ => {
                 let mut p = sdp::parse_sdp(&text, &origin)?.params().clone();
                 if let Some(on) = saturation {
                     p.rider.steer_saturation = on;
+                }
+                if let Some(t) = self.plant.pelvic_torque {
+                    p.rider.pelvic_torque = t;
                 }
                 AnyPlant::Sdp(Box::new(p.validate()?))
             }

@@ -14,7 +14,7 @@ use crate::plants::Plant;
 use std::fmt::Write as _;
 use std::path::Path;
 
-pub use super::sweep::BalanceReport;
+pub use super::report::BalanceReport;
 
 /// A σ sweep as a runner [`Experiment`]: the rate points (σ × seed), then the spiking
 /// half's points; every point independent.
@@ -285,6 +285,7 @@ fn report(cfg: &ExperimentConfig, setup: &Setup, sweep: &SweepOutput) -> Result<
         psd_peak_hz,
         psd_mean_frequency_hz,
         first_fall_sigma: rows.iter().find(|r| r.fell_fraction > 0.0).map(|r| r.sigma),
+        statistics: super::fig_stats::compute(cfg, sweep),
         rows: rows.clone(),
         wall_s: 0.0,
         started_utc: String::new(),
@@ -320,12 +321,12 @@ fn rows_csv(rows: &[SigmaRow]) -> String {
         "sigma,runs,rmsd_deg_mean,rmsd_deg_sd,rmsd_target_deg_mean,rmsd_target_deg_sd,\
          proportion_outside_mean,proportion_outside_sd,left_limit_fraction,fell_fraction,\
          max_torque_nm,max_limit_joint_deg_mean,saturated_fraction_mean,\
-         estimation_error_theta_deg_mean\n",
+         estimation_error_theta_deg_mean,proportion_outside_prefall_mean\n",
     );
     for r in rows {
         let _ = writeln!(
             csv,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             r.sigma,
             r.runs,
             r.rmsd_deg_mean,
@@ -339,7 +340,8 @@ fn rows_csv(rows: &[SigmaRow]) -> String {
             r.max_torque_nm,
             r.max_limit_joint_deg_mean,
             r.saturated_fraction_mean,
-            r.estimation_error_theta_deg_mean
+            r.estimation_error_theta_deg_mean,
+            r.proportion_outside_prefall_mean
         );
     }
     csv
@@ -349,12 +351,12 @@ fn runs_csv(runs: &[RunResult]) -> String {
     let mut csv = String::from(
         "sigma,seed_index,seed,fell,fall_time_s,rmsd_deg,rmsd_target_deg,mean_angle_deg,\
          proportion_outside,first_outside_s,max_limit_joint_deg,max_torque_nm,saturated_fraction,\
-         samples,ode_steps\n",
+         samples,ode_steps,proportion_outside_prefall\n",
     );
     for r in runs {
         let _ = writeln!(
             csv,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             r.sigma,
             r.seed_index,
             r.seed,
@@ -369,7 +371,8 @@ fn runs_csv(runs: &[RunResult]) -> String {
             r.max_torque_nm,
             r.saturated_fraction,
             r.samples,
-            r.ode_steps
+            r.ode_steps,
+            r.proportion_outside_prefall
         );
     }
     csv
@@ -486,6 +489,7 @@ pub fn summary_text(r: &BalanceReport, out: &str) -> String {
         .map(|row| row.rmsd_deg_mean)
         .fold(f64::NAN, f64::max);
     let _ = writeln!(out_s, "largest RMSD with no fall: {largest:.3} deg");
+    statistics_text(&mut out_s, &r.statistics, event);
     let _ = writeln!(
         out_s,
         "example sigma (PSD, trace): {:.3e}, RMSD {:.3} deg, PSD peak {}, mean frequency {}",
@@ -547,4 +551,49 @@ pub fn summary_text(r: &BalanceReport, out: &str) -> String {
 fn hz(f: Option<f64>) -> String {
     f.map(|f| format!("{f:.3} Hz"))
         .unwrap_or_else(|| "n/a".into())
+}
+
+/// The interval statistics, each rounded to the digits its interval supports.
+fn statistics_text(s: &mut String, st: &super::fig_stats::Statistics, event: &str) {
+    let q = |e: &Option<crate::analysis::intervals::Estimate>| {
+        e.as_ref()
+            .map(|e| e.quote())
+            .unwrap_or_else(|| "not reached on this grid".into())
+    };
+    let _ = writeln!(s, "statistics over seeds (estimate [95 % interval]):");
+    let _ = writeln!(
+        s,
+        "  fall probability of one run crosses 50 % at sigma = {}",
+        q(&st.first_lost_sigma)
+    );
+    for f in &st.first_fall_sigma_for_runs {
+        let _ = writeln!(
+            s,
+            "  first fall among {:>2} runs (median) at sigma = {}",
+            f.runs,
+            f.sigma.quote()
+        );
+    }
+    let _ = writeln!(
+        s,
+        "  largest controlled RMSD (median over seeds) = {} deg",
+        q(&st.largest_controlled_rmsd_deg)
+    );
+    let _ = writeln!(
+        s,
+        "  expected proportion of time outside reaches 1 % at sigma = {}",
+        q(&st.outside_1pct_sigma)
+    );
+    for x in &st.first_exit.sigma_for_runs {
+        let _ = writeln!(
+            s,
+            "  {event} (median over {:>2} runs x {} s) at sigma = {}{}",
+            x.runs,
+            st.first_exit.duration_s,
+            q(&x.sigma),
+            x.rmsd_deg
+                .map(|d| format!(", RMSD {d:.2} deg"))
+                .unwrap_or_default()
+        );
+    }
 }

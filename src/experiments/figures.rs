@@ -1,7 +1,8 @@
 //! The figures of each experiment, built from its report with `export::figures`.
 
+use super::report::BalanceReport;
 use super::run_folder::Stage;
-use super::sweep::{BalanceReport, Setup, SigmaRow};
+use super::sweep::{Setup, SigmaRow};
 use crate::error::Result;
 use crate::export::figures::{save, Figure, Legend, Panel, Series, Style};
 

@@ -1,11 +1,13 @@
 //! Experiments: σ sweeps, comparisons and studies, each a list of independent points run by
 //! one harness ([`runner`]) into one kind of run folder ([`run_folder`]); reproducible from
-//! the seed at any thread count (every run owns a noise stream derived from the base seed
-//! and its position, and results are collected in point order).
+//! the seed at any thread count (every run owns a noise stream derived from the base seed and
+//! its seed index, which σ only scales, and results are collected in point order).
 
 pub mod balance;
 pub mod dispatch;
+pub mod fig_stats;
 pub mod figures;
+pub mod report;
 pub mod run_folder;
 pub mod runner;
 pub mod spiking_half;

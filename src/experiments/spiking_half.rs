@@ -1,7 +1,7 @@
 //! The spiking half of a balance sweep (`[spiking]` in the experiment config): selected
 //! (σ, seed) points of the rate sweep rerun with the compiled spike coding network on the
-//! same noise (the noise stream depends on the grid position only), summarised per σ in the
-//! same rows as the rate runs.
+//! same noise (the noise stream depends on the seed index only, σ scales it), summarised per
+//! σ in the same rows as the rate runs.
 
 use super::sweep::{aggregate, run_point_with, RunResult, Setup, SigmaRow};
 use crate::config::ExperimentConfig;
@@ -11,7 +11,7 @@ use crate::network::compile::compile_controller;
 use crate::network::controller::{SpikingController, SpikingOptions};
 use crate::network::spec::NetworkSpec;
 
-pub use super::sweep::SpikingHalf;
+pub use super::report::SpikingHalf;
 
 /// The network a `[spiking]` section runs (resolved when the config was loaded).
 pub fn spec_of(cfg: &ExperimentConfig) -> Result<Option<NetworkSpec>> {
