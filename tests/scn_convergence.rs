@@ -249,7 +249,8 @@ fn no_crossing_is_missed_against_a_fine_clock() {
 
 #[test]
 fn scan_and_tree_search_give_identical_spikes() {
-    // N = 2000 in 2-D: dense caps of readout directions, so the shortened-step path runs too.
+    // N = 2000 in 2-D: dense caps of readout directions, which each substep's list of the
+    // neurons with the earliest own crossing bounds resolves (the tree must find the same).
     let (n, seed, t) = (2000, 5, 0.2);
     let net = standard_network(n, seed).unwrap();
     let mut runs = Vec::new();
@@ -267,7 +268,7 @@ fn scan_and_tree_search_give_identical_spikes() {
     }
     let (a, b) = (&runs[0], &runs[1]);
     assert!(a.0.total() > 500);
-    assert!(a.2.shortened_substeps > 0);
+    assert!(a.2.refined_substeps > a.2.substeps / 2);
     assert_eq!(a.0.neurons(), b.0.neurons());
     assert_eq!(a.0.times_s(), b.0.times_s());
     assert_eq!(a.1, b.1);
@@ -307,8 +308,10 @@ fn pinned_spike_counts_for_a_fixed_seed() {
         "event: {} spikes, {} substeps, {} root iterations; clocked: {} spikes",
         ev.spikes, ev.substeps, ev.root_iters, ck.spikes
     );
-    // Pinned at the first measurement; a change in spikes or in cost shows up here.
-    assert_eq!((ev.spikes, ev.substeps, ev.root_iters), (829, 3751, 3202));
+    // A change in spikes or in cost shows up here. Re-pinned when each substep's length and
+    // list came from the neurons' own crossing bounds (same spikes; 3751 → 3371 substeps,
+    // 3202 → 3828 root iterations: shorter lists, more Newton steps within them).
+    assert_eq!((ev.spikes, ev.substeps, ev.root_iters), (829, 3371, 3828));
     assert_eq!(ck.spikes, 799);
 }
 

@@ -113,6 +113,8 @@ pub struct EventStats {
 }
 
 const LEAF_SIZE: usize = 8;
+/// Most candidates a substep lists from the neurons' own bounds (per population).
+const ROOT_LIST: usize = 1;
 const NONE: u32 = u32::MAX;
 
 #[derive(Debug, Clone)]
@@ -125,8 +127,9 @@ struct Node {
     cos_a: f64,
     sin_a: f64,
     theta_min: f64,
-    /// min over the node of c_i R_i (the trace term, see [`ReadoutTree`]).
+    /// min and max over the node of c_i R_i (the trace term, see [`ReadoutTree`]).
     trace_min: f64,
+    trace_max: f64,
 }
 
 /// Cone tree over the unit readout directions u_i = Uᵀa_i/‖Uᵀa_i‖ of one population, with
@@ -200,6 +203,10 @@ struct Forest {
     stack: Vec<(u32, f64)>,
     near: Projected,
     far: Projected,
+    /// Max-heap of (root bits, neuron) kept by [`Forest::first_roots`].
+    kept: BinaryHeap<(u64, u32)>,
+    /// Min-heap of (lower bound bits, node or neuron code) of [`Forest::first_roots`].
+    frontier: BinaryHeap<Reverse<(u64, u32)>>,
 }
 
 /// Orthonormal basis of the span of the unit directions `ids` (rows of `unit`, d each), as
@@ -374,6 +381,8 @@ impl Forest {
             stack: Vec::new(),
             near: Projected::default(),
             far: Projected::default(),
+            kept: BinaryHeap::new(),
+            frontier: BinaryHeap::new(),
         }
     }
 
@@ -537,6 +546,117 @@ impl Forest {
     }
 }
 
+/// Bits of a root (≥ 0 or −0) that order as the numbers do: −0 becomes +0.
+#[inline]
+fn order_bits(r: f64) -> u64 {
+    (r + 0.0).to_bits()
+}
+
+/// A [`Forest::first_roots`] query: own roots (see `EventSim::own_root`) below `horizon`,
+/// traces at `t_rho`, at most `limits[population] + 1` kept per population.
+#[derive(Debug, Clone, Copy)]
+struct RootQuery<'a> {
+    horizon: f64,
+    curv: f64,
+    slack: f64,
+    t_rho: f64,
+    limits: &'a [usize],
+}
+
+impl Forest {
+    /// Per population, the `limit + 1` smallest own roots below the running length h (from
+    /// `horizon`), by depth-first branch and bound on each node's root lower bound; h drops
+    /// to a population's (limit + 1)-th root when it has that many. Appends (neuron, root)
+    /// for the roots kept (callers keep those < the returned h) and returns h.
+    fn first_roots(
+        &mut self,
+        zt: &[f64],
+        uw: &[f64],
+        q: RootQuery,
+        out: &mut Vec<(u32, f64)>,
+        stats: &mut EventStats,
+        mut exact: impl FnMut(usize) -> Option<f64>,
+    ) -> f64 {
+        let norm = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
+        let norms = (norm(zt), norm(uw));
+        let mut h = q.horizon;
+        let Forest {
+            trees,
+            near,
+            far,
+            kept,
+            frontier,
+            ..
+        } = self;
+        for tree in trees.iter() {
+            let keep = q.limits[tree.population].min(ROOT_LIST) + 1;
+            let decay = (-tree.lambda * (q.t_rho - tree.t_base)).exp();
+            near.fill(tree, zt, norms.0);
+            far.fill(tree, uw, norms.1);
+            kept.clear();
+            // Roots ≥ the cut cannot be among the kept ones.
+            let cut = |kept: &BinaryHeap<(u64, u32)>| {
+                if kept.len() == keep {
+                    h.min(f64::from_bits(kept.peek().expect("full").0))
+                } else {
+                    h
+                }
+            };
+            // Best first over nodes and single neurons alike (a neuron's code has the top
+            // bit set), so exact roots are computed in the order of their lower bounds and
+            // the search stops at the first bound that cannot beat the kept ones.
+            const ENTRY: u32 = 1 << 31;
+            frontier.clear();
+            frontier.push(Reverse((
+                order_bits(tree.node_root(0, near, far, decay, &q)),
+                0,
+            )));
+            while let Some(Reverse((lb_bits, code))) = frontier.pop() {
+                let c = cut(kept);
+                if f64::from_bits(lb_bits) >= c {
+                    break;
+                }
+                if code & ENTRY != 0 {
+                    let pos = (code & !ENTRY) as usize;
+                    stats.voltage_evals += 1;
+                    let id = tree.ids[pos];
+                    if let Some(r) = exact(id as usize) {
+                        if r < c {
+                            kept.push((order_bits(r), id));
+                            if kept.len() > keep {
+                                kept.pop();
+                            }
+                        }
+                    }
+                    continue;
+                }
+                stats.tree_nodes += 1;
+                let nd = &tree.nodes[code as usize];
+                if nd.left == NONE {
+                    for pos in nd.lo..nd.hi {
+                        let lb = tree.leaf_root(pos as usize, zt, uw, norms, decay, &q);
+                        if lb < c {
+                            frontier.push(Reverse((order_bits(lb), pos | ENTRY)));
+                        }
+                    }
+                } else {
+                    for child in [nd.left, nd.right] {
+                        let lb = tree.node_root(child as usize, near, far, decay, &q);
+                        if lb < c {
+                            frontier.push(Reverse((order_bits(lb), child)));
+                        }
+                    }
+                }
+            }
+            if kept.len() == keep {
+                h = h.min(f64::from_bits(kept.peek().expect("full").0));
+            }
+            out.extend(kept.iter().map(|&(bits, id)| (id, f64::from_bits(bits))));
+        }
+        h
+    }
+}
+
 /// A [`Forest::max_exact`] query: traces at `t_rho`, values below `floor` are of no interest,
 /// and the value is the voltage excess rather than the scaled margin when `by_excess`.
 #[derive(Debug, Clone, Copy)]
@@ -608,6 +728,7 @@ impl ReadoutTree {
             sin_a,
             theta_min,
             trace_min: 0.0,
+            trace_max: 0.0,
         });
         self.centers.extend_from_slice(&c);
         if hi - lo > LEAF_SIZE {
@@ -646,16 +767,19 @@ impl ReadoutTree {
 
     fn refresh(&mut self, k: usize) {
         let nd = &self.nodes[k];
-        let m = if nd.left == NONE {
+        let (lo, hi) = if nd.left == NONE {
             self.trace[nd.lo as usize..nd.hi as usize]
                 .iter()
-                .fold(f64::INFINITY, |a, &b| a.min(b))
+                .fold((f64::INFINITY, 0.0f64), |(a, b), &v| (a.min(v), b.max(v)))
         } else {
-            self.nodes[nd.left as usize]
-                .trace_min
-                .min(self.nodes[nd.right as usize].trace_min)
+            let (l, r) = (
+                &self.nodes[nd.left as usize],
+                &self.nodes[nd.right as usize],
+            );
+            (l.trace_min.min(r.trace_min), l.trace_max.max(r.trace_max))
         };
-        self.nodes[k].trace_min = m;
+        self.nodes[k].trace_min = lo;
+        self.nodes[k].trace_max = hi;
     }
 
     fn rebase(&mut self, t: f64) {
@@ -687,6 +811,52 @@ impl ReadoutTree {
             (cb * nd.cos_a + sb * nd.sin_a).min(1.0)
         };
         z.zpn * cos_gap + slack - offset
+    }
+
+    /// Upper bound of uᵀv over the node's unit directions u, for v as `v` holds it.
+    #[inline]
+    fn cone_max(&self, k: usize, v: &Projected) -> f64 {
+        let nd = &self.nodes[k];
+        let slack = self.tol * v.full;
+        if v.zpn == 0.0 {
+            return slack;
+        }
+        let c = &self.centers[k * self.dp..(k + 1) * self.dp];
+        let cb = (c.iter().zip(&v.zp).map(|(a, b)| a * b).sum::<f64>() / v.zpn).clamp(-1.0, 1.0);
+        let cos_gap = if cb >= nd.cos_a {
+            1.0
+        } else {
+            let sb = (1.0 - cb * cb).max(0.0).sqrt();
+            (cb * nd.cos_a + sb * nd.sin_a).min(1.0)
+        };
+        v.zpn * cos_gap + slack
+    }
+
+    /// Lower bound of the own roots (see `EventSim::own_root`) over node k.
+    #[inline]
+    fn node_root(&self, k: usize, z: &Projected, v: &Projected, decay: f64, q: &RootQuery) -> f64 {
+        let m = self.node_bound(k, z, decay) + q.slack;
+        let s = self.cone_max(k, v) + self.lambda * decay * self.nodes[k].trace_max * (1.0 + 1e-12);
+        quadratic_root(m.min(0.0), s, q.curv) * (1.0 - 1e-9)
+    }
+
+    /// Lower bound of neuron `pos`'s own root from its leaf data (no exponential).
+    #[inline]
+    fn leaf_root(
+        &self,
+        pos: usize,
+        zt: &[f64],
+        uw: &[f64],
+        norms: (f64, f64),
+        decay: f64,
+        q: &RootQuery,
+    ) -> f64 {
+        let u = &self.dirs[pos * self.d..(pos + 1) * self.d];
+        let m = self.leaf_score(pos, zt, decay) + 1e-12 * norms.0 + q.slack;
+        let s = u.iter().zip(uw).map(|(a, b)| a * b).sum::<f64>()
+            + 1e-12 * norms.1
+            + self.lambda * decay * self.trace[pos] * (1.0 + 1e-12);
+        quadratic_root(m.min(0.0), s, q.curv) * (1.0 - 1e-9)
     }
 
     #[inline]
@@ -727,6 +897,9 @@ pub struct EventSim {
     /// Most candidates listed per population (see [`EventOptions::max_list_candidates`]).
     list_limits: Vec<usize>,
     list_counts: Vec<usize>,
+    /// (neuron, own root) of a substep's first crossings, and one population's roots.
+    roots: Vec<(u32, f64)>,
+    pop_roots: Vec<f64>,
 }
 
 fn positive_time(field: &str, v: f64) -> Result<()> {
@@ -842,6 +1015,8 @@ impl EventSim {
             z_fire: DVector::zeros(d),
             list_limits: list_limits(&net, opts.max_list_candidates),
             list_counts: vec![0; net.populations().len()],
+            roots: Vec::new(),
+            pop_roots: Vec::new(),
             net,
             state,
             prop,
@@ -1079,7 +1254,52 @@ impl EventSim {
         let curv = self.net.uf_norm() * wn * (phi * full).exp() * (1.0 + 1e-9);
         let slack = 1e-12 * self.zt.norm();
 
-        // Length: where the leading neuron's second-order bound reaches its threshold.
+        // Length and list in one query: the step ends where the (limit + 1)-th neuron's own
+        // bound could first reach threshold, and lists those that could before.
+        let h_first = self.first_crossings(t, full, curv, slack);
+        let tau = if h_first >= full || h_first >= 64.0 * tol {
+            self.many_candidates = false;
+            h_first.min(full)
+        } else {
+            self.dense_step(t, full, curv, slack)
+        };
+        let (h, t_new) = if tau >= h_lim {
+            (h_lim, t_stop)
+        } else {
+            (tau, t + tau)
+        };
+        // At a refractory end a neuron becomes eligible, possibly above threshold.
+        self.end_proven = t_new < t_stop || t_stop >= t_end_s;
+
+        if self.many_candidates {
+            self.stats.bisected_substeps += 1;
+            self.bufs[0].copy_from(&self.state.z);
+            if let Some(tf) = self.search(t, h, 0) {
+                self.state.z.copy_from(&self.z_fire);
+                // Sums of halves may round past the step's end.
+                self.state.t_s = tf.min(t_new);
+                self.end_proven = false;
+                return;
+            }
+        } else if !self.cand.is_empty() {
+            self.stats.refined_substeps += 1;
+            if let Some(tf) = self.refine(t, t_new, h) {
+                self.state.z.copy_from(&self.z_fire);
+                self.state.t_s = tf;
+                self.end_proven = false;
+                return;
+            }
+        }
+        self.prop.advance(&mut self.state.z, &self.b, h);
+        self.state.t_s = t_new;
+    }
+
+    /// A dense cap of readouts, more than the limit about to cross within 64 `time_tol_s`:
+    /// the length from the leader's bound, shortened by Newton on the extrapolated maximum
+    /// and halving, then bisection if the list is still too long. Returns the length and
+    /// leaves `cand` / `many_candidates` set.
+    fn dense_step(&mut self, t: f64, full: f64, curv: f64, slack: f64) -> f64 {
+        let tol = self.opts.time_tol_s;
         let (m_lead, lead) = self.leading_margin(t, t, false);
         let mut tau = match lead {
             None => full,
@@ -1115,35 +1335,81 @@ impl EventSim {
             tau *= 0.5;
             self.collect_candidates(t, tau, curv, slack);
         }
-        let (h, t_new) = if tau >= h_lim {
-            (h_lim, t_stop)
-        } else {
-            (tau, t + tau)
-        };
-        // At a refractory end a neuron becomes eligible, possibly above threshold.
-        self.end_proven = t_new < t_stop || t_stop >= t_end_s;
+        tau
+    }
 
-        if self.many_candidates {
-            self.stats.bisected_substeps += 1;
-            self.bufs[0].copy_from(&self.state.z);
-            if let Some(tf) = self.search(t, h, 0) {
-                self.state.z.copy_from(&self.z_fire);
-                // Sums of halves may round past the step's end.
-                self.state.t_s = tf.min(t_new);
-                self.end_proven = false;
-                return;
-            }
-        } else if !self.cand.is_empty() {
-            self.stats.refined_substeps += 1;
-            if let Some(tf) = self.refine(t, t_new, h) {
-                self.state.z.copy_from(&self.z_fire);
-                self.state.t_s = tf;
-                self.end_proven = false;
-                return;
+    /// Neuron i's own crossing bound from the current state: the first root of
+    /// m_i + slack + τ·slope_i + Cτ²/2 (traces at t, linearised), ∞ if never; `None` if i
+    /// may not fire at t.
+    #[inline]
+    fn own_root(&self, i: usize, t: f64, curv: f64, slack: f64) -> Option<f64> {
+        if !self.state.eligible(&self.net, i, t) {
+            return None;
+        }
+        let reset = self.state.reset_term(&self.net, i, t);
+        let m = (Self::margin_given_reset(&self.net, &self.zt, i, reset) + slack).min(0.0);
+        Some(quadratic_root(m, self.slope_given_reset(i, reset), curv))
+    }
+
+    /// Step length and candidate list of a substep from the neurons' own bounds: h is the
+    /// smallest of `full` and, per population, the (limit + 1)-th smallest root; `cand` gets
+    /// every eligible neuron whose root is < h. Every other neuron is proven below threshold
+    /// over [t, t + h] by its own bound. Scan and tree give the same h and the same set.
+    fn first_crossings(&mut self, t: f64, full: f64, curv: f64, slack: f64) -> f64 {
+        self.cand.clear();
+        self.roots.clear();
+        let mut h = full;
+        if self.tree.is_some() {
+            let mut tree = self.tree.take().expect("checked");
+            let q = RootQuery {
+                horizon: full,
+                curv,
+                slack,
+                t_rho: t,
+                limits: &self.list_limits,
+            };
+            let mut stats = self.stats;
+            let mut roots = std::mem::take(&mut self.roots);
+            h = tree.first_roots(
+                self.zt.as_slice(),
+                self.uw.as_slice(),
+                q,
+                &mut roots,
+                &mut stats,
+                |i| self.own_root(i, t, curv, slack),
+            );
+            self.roots = roots;
+            self.stats = stats;
+            self.tree = Some(tree);
+        } else {
+            let pops = self.net.populations().len();
+            for p in 0..pops {
+                self.pop_roots.clear();
+                for i in 0..self.net.neurons() {
+                    if self.net.population_of()[i] as usize != p {
+                        continue;
+                    }
+                    self.stats.voltage_evals += 1;
+                    if let Some(r) = self.own_root(i, t, curv, slack) {
+                        if r < full {
+                            self.pop_roots.push(r);
+                            self.roots.push((i as u32, r));
+                        }
+                    }
+                }
+                let k = self.list_limits[p].min(ROOT_LIST) + 1;
+                if self.pop_roots.len() >= k {
+                    let (_, kth, _) = self.pop_roots.select_nth_unstable_by(k - 1, f64::total_cmp);
+                    h = h.min(*kth);
+                }
             }
         }
-        self.prop.advance(&mut self.state.z, &self.b, h);
-        self.state.t_s = t_new;
+        for &(i, r) in &self.roots {
+            if r < h {
+                self.cand.push(i);
+            }
+        }
+        h
     }
 
     /// d/dτ upper bound of neuron i's scaled margin from the current z̃ (readout velocity
