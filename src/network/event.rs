@@ -798,38 +798,28 @@ impl ReadoutTree {
         let nd = &self.nodes[k];
         // Traces are lowered by 1e-12 relative so rounding cannot make the bound too tight.
         let offset = nd.theta_min + decay * nd.trace_min * (1.0 - 1e-12);
-        let slack = self.tol * z.full;
-        if z.zpn == 0.0 {
-            return slack - offset;
-        }
-        let c = &self.centers[k * self.dp..(k + 1) * self.dp];
-        let cb = (c.iter().zip(&z.zp).map(|(a, b)| a * b).sum::<f64>() / z.zpn).clamp(-1.0, 1.0);
-        let cos_gap = if cb >= nd.cos_a {
-            1.0
-        } else {
-            let sb = (1.0 - cb * cb).max(0.0).sqrt();
-            (cb * nd.cos_a + sb * nd.sin_a).min(1.0)
-        };
-        z.zpn * cos_gap + slack - offset
+        self.cone_max(k, z) - offset
     }
 
-    /// Upper bound of uᵀv over the node's unit directions u, for v as `v` holds it.
+    /// Upper bound of uᵀv over the node's unit directions u, for v as `v` holds it:
+    /// ‖v‖cos(max(0, β − α)), β the angle of v from the axis ĉ. Written without a division
+    /// or (in a plane) a square root: ‖v‖cos(β − α) = (ĉᵀv)cos α + ‖v‖sin β·sin α, and
+    /// ‖v‖sin β is the part of v off the axis, a cross product when d_p = 2.
     #[inline]
     fn cone_max(&self, k: usize, v: &Projected) -> f64 {
         let nd = &self.nodes[k];
         let slack = self.tol * v.full;
-        if v.zpn == 0.0 {
-            return slack;
-        }
         let c = &self.centers[k * self.dp..(k + 1) * self.dp];
-        let cb = (c.iter().zip(&v.zp).map(|(a, b)| a * b).sum::<f64>() / v.zpn).clamp(-1.0, 1.0);
-        let cos_gap = if cb >= nd.cos_a {
-            1.0
+        let along: f64 = c.iter().zip(&v.zp).map(|(a, b)| a * b).sum();
+        if along >= v.zpn * nd.cos_a {
+            return v.zpn + slack;
+        }
+        let off = if self.dp == 2 {
+            (c[0] * v.zp[1] - c[1] * v.zp[0]).abs()
         } else {
-            let sb = (1.0 - cb * cb).max(0.0).sqrt();
-            (cb * nd.cos_a + sb * nd.sin_a).min(1.0)
+            (v.zpn * v.zpn - along * along).max(0.0).sqrt()
         };
-        v.zpn * cos_gap + slack
+        (along * nd.cos_a + off * nd.sin_a).min(v.zpn) + slack
     }
 
     /// Lower bound of the own roots (see `EventSim::own_root`) over node k.
