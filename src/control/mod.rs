@@ -2,6 +2,7 @@
 //! predictor, the max-metric weights and the σ noise model of the paper's Methods.
 
 pub mod discretise;
+pub mod linalg;
 pub mod lqg;
 pub mod noise;
 pub mod riccati;
