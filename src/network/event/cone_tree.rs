@@ -1,0 +1,766 @@
+//! The cone-tree index of the event engine: per population, a binary tree over the unit
+//! readout directions with threshold and self-reset-trace bounds per node, and the three
+//! queries the stepper asks of it.
+//!
+//! Contracts (z̃ = Uᵀz the readout coordinates, scaled margins as in [`super`]):
+//! - [`Forest::max_exact`]: the exact maximum of a caller's per-neuron value over eligible
+//!   neurons, visiting only nodes whose bound can reach the best so far (ties are visited).
+//! - [`Forest::collect_pair`]: every eligible neuron whose upper scaled margin at either of two
+//!   readout points reaches a lower limit, or `false` once a population exceeds its limit.
+//! - [`Forest::first_roots`]: per population, the smallest of the neurons' own crossing-bound
+//!   roots, best first over node lower bounds.
+//!
+//! Node bounds are upper bounds to rounding (allowances of 1e-12 relative and the span's
+//! residual): they only prune, so every query returns what a scan over all neurons returns.
+
+use std::cmp::Reverse;
+use std::collections::BinaryHeap;
+
+use nalgebra::DMatrix;
+
+use super::{quadratic_root, EventStats};
+use crate::network::latent::LatentNetwork;
+
+const LEAF_SIZE: usize = 8;
+const NONE: u32 = u32::MAX;
+
+#[derive(Debug, Clone)]
+struct Node {
+    lo: u32,
+    hi: u32,
+    left: u32,
+    right: u32,
+    parent: u32,
+    cos_a: f64,
+    sin_a: f64,
+    theta_min: f64,
+    /// min and max over the node of c_i R_i (the trace term, see [`ReadoutTree`]).
+    trace_min: f64,
+    trace_max: f64,
+}
+
+/// Cone tree over the unit readout directions u_i = Uᵀa_i/‖Uᵀa_i‖ of one population, with
+/// offsets θ_i = T_i/‖Uᵀa_i‖ and trace terms κρ_i(t)/‖Uᵀa_i‖ = c_i R_i e^{−λ(t − t_base)}
+/// (all traces of a population decay at the same rate, so R_i only changes at i's spikes).
+/// For a node (cone of half-angle α about ĉ, z̃ at angle β from ĉ) every scaled margin is
+/// ≤ ‖z̃‖cos(max(0, β − α)) − min θ − e^{−λ(t − t_base)} min c R. Near the maximum this is
+/// much tighter than a ball bound, and including the traces matters because they (κρ ≈ 1 %
+/// of a decoder norm) dwarf the margin differences between neighbouring directions.
+///
+/// **Own span.** The cones live in the span of the population's own directions (an
+/// orthonormal basis P, d × d_p; d_p = 2 for a planar recurrent layer, 1 per pool axis),
+/// and z̃ enters the node bounds only as Pᵀz̃: uᵀz̃ = (Pᵀu)ᵀ(Pᵀz̃) for u in the span, so the
+/// part of the error that lies along other populations' readouts (an afferent error seen by
+/// the recurrent tree, say) no longer loosens the bound, and a population that cannot fire
+/// is dismissed at its root. The leaves still score uᵀz̃ in full coordinates, so the set of
+/// neurons a query returns is the same as without the projection; only fewer nodes are
+/// visited. The bound's rounding allowance is relative to the full ‖z̃‖ and also covers how
+/// far the directions stick out of the computed span.
+#[derive(Debug, Clone)]
+struct ReadoutTree {
+    /// Index of the population.
+    population: usize,
+    d: usize,
+    /// Dimension d_p of the population's span.
+    dp: usize,
+    /// Pᵀ, d_p × d, row-major (P[k][j] at j·d + k); `None` when the span is everything.
+    proj: Option<Vec<f64>>,
+    /// Relative rounding allowance of the node bounds (times the full ‖z̃‖).
+    tol: f64,
+    lambda: f64,
+    t_base: f64,
+    nodes: Vec<Node>,
+    /// Cone axes, d_p numbers per node.
+    centers: Vec<f64>,
+    ids: Vec<u32>,
+    /// Unit directions in full coordinates, d per position.
+    dirs: Vec<f64>,
+    theta: Vec<f64>,
+    coef: Vec<f64>,
+    trace: Vec<f64>,
+    leaf_of: Vec<u32>,
+    /// Smallest and largest readout norm ‖Uᵀa_i‖ of the population (excess = norm × margin).
+    norm_range: (f64, f64),
+}
+
+/// A candidate query: upper scaled margins ≥ `lower`, traces at `t_rho`, stop once some
+/// population has more than `limits[population]`.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Collect<'a> {
+    pub(super) lower: f64,
+    pub(super) t_rho: f64,
+    pub(super) limits: &'a [usize],
+}
+
+/// z̃ as one tree's node bounds see it: Pᵀz̃ and its norm, the full norm for the allowance.
+#[derive(Debug, Clone, Default)]
+struct Projected {
+    zp: Vec<f64>,
+    zpn: f64,
+    full: f64,
+}
+
+/// One tree per population, and where each neuron sits.
+#[derive(Debug, Clone)]
+pub(super) struct Forest {
+    trees: Vec<ReadoutTree>,
+    /// (tree, position) of each neuron.
+    place: Vec<(u32, u32)>,
+    /// Depth-first stack of (node, its bound when pushed).
+    stack: Vec<(u32, f64)>,
+    near: Projected,
+    far: Projected,
+    /// Max-heap of (root bits, neuron) kept by [`Forest::first_roots`].
+    kept: BinaryHeap<(u64, u32)>,
+    /// Min-heap of (lower bound bits, node or neuron code) of [`Forest::first_roots`].
+    frontier: BinaryHeap<Reverse<(u64, u32)>>,
+}
+
+/// Orthonormal basis of the span of the unit directions `ids` (rows of `unit`, d each), as
+/// (d_p, Pᵀ row-major, largest ‖(I − PPᵀ)u_i‖); `None` for P when the span is all of R^d or
+/// the directions do not sit in a smaller span to within 1e-9.
+fn population_span(unit: &[f64], ids: &[u32], d: usize) -> (usize, Option<Vec<f64>>, f64) {
+    let mut gram = DMatrix::<f64>::zeros(d, d);
+    for &i in ids {
+        let u = &unit[i as usize * d..(i as usize + 1) * d];
+        for r in 0..d {
+            for c in 0..d {
+                gram[(r, c)] += u[r] * u[c];
+            }
+        }
+    }
+    let eig = gram.symmetric_eigen();
+    let max = eig.eigenvalues.amax();
+    let keep: Vec<usize> = (0..d)
+        .filter(|&k| eig.eigenvalues[k] > 1e-12 * max)
+        .collect();
+    if keep.is_empty() || keep.len() == d {
+        return (d, None, 0.0);
+    }
+    let dp = keep.len();
+    let mut p = vec![0.0; d * dp];
+    for r in 0..d {
+        for (j, &k) in keep.iter().enumerate() {
+            p[j * d + r] = eig.eigenvectors[(r, k)];
+        }
+    }
+    let mut worst: f64 = 0.0;
+    let mut c = vec![0.0; dp];
+    for &i in ids {
+        let u = &unit[i as usize * d..(i as usize + 1) * d];
+        project(&p, dp, u, &mut c);
+        let mut res2 = 0.0;
+        for r in 0..d {
+            let back: f64 = (0..dp).map(|j| p[j * d + r] * c[j]).sum();
+            res2 += (u[r] - back) * (u[r] - back);
+        }
+        worst = worst.max(res2.sqrt());
+    }
+    if worst > 1e-9 {
+        return (d, None, 0.0);
+    }
+    (dp, Some(p), worst)
+}
+
+/// out = Pᵀv, with Pᵀ given row-major (d_p rows of len(v)).
+#[inline]
+fn project(pt: &[f64], dp: usize, v: &[f64], out: &mut [f64]) {
+    let d = v.len();
+    for (j, o) in out[..dp].iter_mut().enumerate() {
+        let mut acc = 0.0;
+        for (a, b) in pt[j * d..(j + 1) * d].iter().zip(v) {
+            acc += a * b;
+        }
+        *o = acc;
+    }
+}
+
+impl Projected {
+    fn fill(&mut self, tree: &ReadoutTree, z_read: &[f64], full: f64) {
+        let dp = tree.dp;
+        if self.zp.len() < dp {
+            self.zp.resize(dp, 0.0);
+        }
+        let zp = &mut self.zp[..dp];
+        match &tree.proj {
+            None => zp.copy_from_slice(z_read),
+            Some(p) => project(p, dp, z_read, zp),
+        }
+        let mut n2 = 0.0;
+        for v in zp.iter() {
+            n2 += v * v;
+        }
+        self.zpn = n2.sqrt();
+        self.full = full;
+    }
+}
+
+impl Forest {
+    pub(super) fn build(net: &LatentNetwork) -> Self {
+        let d = net.readout_rank();
+        let n = net.neurons();
+        let ap = net.readout_proj();
+        let mut unit = vec![0.0; n * d];
+        let mut th = vec![0.0; n];
+        for i in 0..n {
+            let nr = net.readout_norms()[i];
+            for k in 0..d {
+                unit[i * d + k] = ap[(k, i)] / nr;
+            }
+            th[i] = net.thresholds()[i] / nr;
+        }
+        let mut place = vec![(0, 0); n];
+        let mut trees = Vec::new();
+        for (p, pop) in net.populations().iter().enumerate() {
+            let mut ids: Vec<u32> = (0..n as u32)
+                .filter(|&i| net.population_of()[i as usize] as usize == p)
+                .collect();
+            if ids.is_empty() {
+                continue;
+            }
+            let (dp, proj, resid) = population_span(&unit, &ids, d);
+            // Directions as the cones see them: projected and renormalised. A direction's
+            // projection has norm ≥ 1 − resid, which the allowance absorbs.
+            let mut cone_dirs = vec![0.0; n * dp];
+            let mut shortest: f64 = 1.0;
+            for &i in &ids {
+                let i = i as usize;
+                let u = &unit[i * d..(i + 1) * d];
+                let c = &mut cone_dirs[i * dp..(i + 1) * dp];
+                match &proj {
+                    None => c.copy_from_slice(u),
+                    Some(pm) => project(pm, dp, u, c),
+                }
+                let cn = c.iter().map(|v| v * v).sum::<f64>().sqrt();
+                shortest = shortest.min(cn);
+                if cn > 0.0 {
+                    c.iter_mut().for_each(|v| *v /= cn);
+                }
+            }
+            let mut t = ReadoutTree {
+                population: p,
+                d,
+                dp,
+                proj,
+                tol: 1e-12 + 2.0 * (resid + (1.0 - shortest).max(0.0)),
+                lambda: pop.lambda_rho_per_s,
+                t_base: 0.0,
+                nodes: Vec::new(),
+                centers: Vec::new(),
+                ids: Vec::new(),
+                dirs: Vec::new(),
+                theta: Vec::new(),
+                coef: Vec::new(),
+                trace: vec![0.0; ids.len()],
+                leaf_of: vec![0; ids.len()],
+                norm_range: ids.iter().fold((f64::INFINITY, 0.0), |(lo, hi), &i| {
+                    let nr = net.readout_norms()[i as usize];
+                    (lo.min(nr), hi.max(nr))
+                }),
+            };
+            let len = ids.len();
+            t.split(&cone_dirs, &th, &mut ids, 0, len, NONE);
+            t.dirs = ids
+                .iter()
+                .flat_map(|&i| unit[i as usize * d..(i as usize + 1) * d].to_vec())
+                .collect();
+            t.theta = ids.iter().map(|&i| th[i as usize]).collect();
+            t.coef = ids
+                .iter()
+                .map(|&i| pop.kappa / net.readout_norms()[i as usize])
+                .collect();
+            for (k, nd) in t.nodes.iter().enumerate() {
+                if nd.left == NONE {
+                    for pos in nd.lo..nd.hi {
+                        t.leaf_of[pos as usize] = k as u32;
+                    }
+                }
+            }
+            for (pos, &i) in ids.iter().enumerate() {
+                place[i as usize] = (trees.len() as u32, pos as u32);
+            }
+            t.ids = ids;
+            trees.push(t);
+        }
+        Forest {
+            trees,
+            place,
+            stack: Vec::new(),
+            near: Projected::default(),
+            far: Projected::default(),
+            kept: BinaryHeap::new(),
+            frontier: BinaryHeap::new(),
+        }
+    }
+
+    /// Records neuron i's new trace value ρ_i(t) right after its spike at t.
+    pub(super) fn on_spike(&mut self, i: usize, rho: f64, t: f64) {
+        let (ti, pos) = self.place[i];
+        let tree = &mut self.trees[ti as usize];
+        if tree.coef[pos as usize] == 0.0 {
+            return;
+        }
+        // Keep e^{λ(t − t_base)} far from overflow by moving the base now and then.
+        if tree.lambda * (t - tree.t_base) > 200.0 {
+            tree.rebase(t);
+        }
+        tree.trace[pos as usize] =
+            tree.coef[pos as usize] * rho * (tree.lambda * (t - tree.t_base)).exp();
+        let mut k = tree.leaf_of[pos as usize];
+        while k != NONE {
+            tree.refresh(k as usize);
+            k = tree.nodes[k as usize].parent;
+        }
+    }
+
+    /// The candidates of a substep in one pass: every neuron whose upper scaled margin is
+    /// ≥ `lower` at `z_read` or at `z_read_far` (traces at `t_rho`), appended once to `out`. Returns
+    /// false as soon as more than its population's limit pass at either end on its own.
+    pub(super) fn collect_pair(
+        &mut self,
+        z_read: &[f64],
+        z_read_far: &[f64],
+        q: Collect,
+        out: &mut Vec<u32>,
+        stats: &mut EventStats,
+        eligible: impl Fn(usize) -> bool,
+    ) -> bool {
+        let Collect {
+            lower,
+            t_rho,
+            limits,
+        } = q;
+        let norm = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
+        let (zn, zfn) = (norm(z_read), norm(z_read_far));
+        let Forest {
+            trees,
+            stack,
+            near,
+            far,
+            ..
+        } = self;
+        for tree in trees.iter() {
+            let limit = limits[tree.population];
+            let (mut n_near, mut n_far) = (0usize, 0usize);
+            let decay = (-tree.lambda * (t_rho - tree.t_base)).exp();
+            near.fill(tree, z_read, zn);
+            far.fill(tree, z_read_far, zfn);
+            stack.clear();
+            stack.push((0, 0.0));
+            while let Some((k, _)) = stack.pop() {
+                let k = k as usize;
+                stats.tree_nodes += 1;
+                if tree.node_bound(k, near, decay) < lower && tree.node_bound(k, far, decay) < lower
+                {
+                    continue;
+                }
+                let nd = &tree.nodes[k];
+                if nd.left == NONE {
+                    for pos in nd.lo as usize..nd.hi as usize {
+                        let a = tree.leaf_score(pos, z_read, decay) >= lower;
+                        let b = tree.leaf_score(pos, z_read_far, decay) >= lower;
+                        if (a || b) && eligible(tree.ids[pos] as usize) {
+                            out.push(tree.ids[pos]);
+                            n_near += a as usize;
+                            n_far += b as usize;
+                        }
+                    }
+                    if n_near > limit || n_far > limit {
+                        return false;
+                    }
+                } else {
+                    stack.push((nd.left, 0.0));
+                    stack.push((nd.right, 0.0));
+                }
+            }
+        }
+        true
+    }
+
+    /// max over eligible i of `exact(i)` by best-first branch and bound, where `exact(i)` is
+    /// neuron i's scaled margin (traces at `t_rho`) times its readout norm when `by_excess`
+    /// (the voltage excess V_i − T_i), the margin itself otherwise. Only values ≥ `floor`
+    /// matter: the result is max(floor, the largest value), −∞ floor for a plain maximum.
+    pub(super) fn max_exact(
+        &mut self,
+        z_read: &[f64],
+        q: MaxQuery,
+        stats: &mut EventStats,
+        mut exact: impl FnMut(usize) -> Option<f64>,
+    ) -> f64 {
+        let znorm = z_read.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let mut best = q.floor;
+        let Forest {
+            trees, stack, near, ..
+        } = self;
+        for tree in trees.iter() {
+            let decay = (-tree.lambda * (q.t_rho - tree.t_base)).exp();
+            // Upper bound of norm × m over the population, given an upper bound of m.
+            let (w_lo, w_hi) = if q.by_excess {
+                tree.norm_range
+            } else {
+                (1.0, 1.0)
+            };
+            let weigh = |m: f64| if m >= 0.0 { w_hi * m } else { w_lo * m };
+            near.fill(tree, z_read, znorm);
+            stack.clear();
+            stack.push((0, weigh(tree.node_bound(0, near, decay))));
+            // A node's bound is computed once, when it is pushed, and compared with the best
+            // value known when it is popped.
+            while let Some((k, bound)) = stack.pop() {
+                let k = k as usize;
+                stats.tree_nodes += 1;
+                // Strict, so that ties with the best are visited (ties go to the lowest index).
+                if bound < best {
+                    continue;
+                }
+                let nd = &tree.nodes[k];
+                if nd.left == NONE {
+                    for pos in nd.lo as usize..nd.hi as usize {
+                        // The leaf score equals the exact margin up to rounding; the
+                        // 1e-12 keeps rounding from skipping the true maximum.
+                        if weigh(tree.leaf_score(pos, z_read, decay) + 1e-12 * znorm) < best {
+                            continue;
+                        }
+                        stats.voltage_evals += 1;
+                        if let Some(s) = exact(tree.ids[pos] as usize) {
+                            best = best.max(s);
+                        }
+                    }
+                } else {
+                    let (l, r) = (nd.left, nd.right);
+                    let (bl, br) = (
+                        weigh(tree.node_bound(l as usize, near, decay)),
+                        weigh(tree.node_bound(r as usize, near, decay)),
+                    );
+                    // Visit the more promising child first (pushed last); children that
+                    // cannot beat the best are not pushed at all.
+                    let (first, second) = if bl >= br {
+                        ((l, bl), (r, br))
+                    } else {
+                        ((r, br), (l, bl))
+                    };
+                    if second.1 >= best {
+                        stack.push(second);
+                    }
+                    if first.1 >= best {
+                        stack.push(first);
+                    }
+                }
+            }
+        }
+        best
+    }
+}
+
+/// Bits of a root (≥ 0 or −0) that order as the numbers do: −0 becomes +0.
+#[inline]
+fn order_bits(r: f64) -> u64 {
+    (r + 0.0).to_bits()
+}
+
+/// A [`Forest::first_roots`] query: own roots (see `EventSim::own_root`) below `horizon`,
+/// traces at `t_rho`, at most `limits[population] + 1` kept per population.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct RootQuery<'a> {
+    pub(super) horizon: f64,
+    pub(super) curv: f64,
+    pub(super) slack: f64,
+    pub(super) t_rho: f64,
+    pub(super) limits: &'a [usize],
+}
+
+impl Forest {
+    /// Per population, the `limit + 1` smallest own roots below the running length h (from
+    /// `horizon`), by depth-first branch and bound on each node's root lower bound; h drops
+    /// to a population's (limit + 1)-th root when it has that many. Appends (neuron, root)
+    /// for the roots kept (callers keep those < the returned h) and returns h.
+    pub(super) fn first_roots(
+        &mut self,
+        z_read: &[f64],
+        v_read: &[f64],
+        q: RootQuery,
+        out: &mut Vec<(u32, f64)>,
+        stats: &mut EventStats,
+        mut exact: impl FnMut(usize) -> Option<f64>,
+    ) -> f64 {
+        let norm = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
+        let norms = (norm(z_read), norm(v_read));
+        let mut h = q.horizon;
+        let Forest {
+            trees,
+            near,
+            far,
+            kept,
+            frontier,
+            ..
+        } = self;
+        for tree in trees.iter() {
+            let keep = q.limits[tree.population] + 1;
+            let decay = (-tree.lambda * (q.t_rho - tree.t_base)).exp();
+            near.fill(tree, z_read, norms.0);
+            far.fill(tree, v_read, norms.1);
+            kept.clear();
+            // Roots ≥ the cut cannot be among the kept ones.
+            let cut = |kept: &BinaryHeap<(u64, u32)>| {
+                if kept.len() == keep {
+                    h.min(f64::from_bits(kept.peek().expect("full").0))
+                } else {
+                    h
+                }
+            };
+            // Best first over nodes and single neurons alike (a neuron's code has the top
+            // bit set), so exact roots are computed in the order of their lower bounds and
+            // the search stops at the first bound that cannot beat the kept ones.
+            const ENTRY: u32 = 1 << 31;
+            frontier.clear();
+            frontier.push(Reverse((
+                order_bits(tree.node_root(0, near, far, decay, &q)),
+                0,
+            )));
+            while let Some(Reverse((lb_bits, code))) = frontier.pop() {
+                let c = cut(kept);
+                if f64::from_bits(lb_bits) >= c {
+                    break;
+                }
+                if code & ENTRY != 0 {
+                    let pos = (code & !ENTRY) as usize;
+                    stats.voltage_evals += 1;
+                    let id = tree.ids[pos];
+                    if let Some(r) = exact(id as usize) {
+                        if r < c {
+                            kept.push((order_bits(r), id));
+                            if kept.len() > keep {
+                                kept.pop();
+                            }
+                        }
+                    }
+                    continue;
+                }
+                stats.tree_nodes += 1;
+                let nd = &tree.nodes[code as usize];
+                if nd.left == NONE {
+                    for pos in nd.lo..nd.hi {
+                        let lb = tree.leaf_root(pos as usize, z_read, v_read, norms, decay, &q);
+                        if lb < c {
+                            frontier.push(Reverse((order_bits(lb), pos | ENTRY)));
+                        }
+                    }
+                } else {
+                    for child in [nd.left, nd.right] {
+                        let lb = tree.node_root(child as usize, near, far, decay, &q);
+                        if lb < c {
+                            frontier.push(Reverse((order_bits(lb), child)));
+                        }
+                    }
+                }
+            }
+            if kept.len() == keep {
+                h = h.min(f64::from_bits(kept.peek().expect("full").0));
+            }
+            out.extend(kept.iter().map(|&(bits, id)| (id, f64::from_bits(bits))));
+        }
+        h
+    }
+}
+
+/// A [`Forest::max_exact`] query: traces at `t_rho`, values below `floor` are of no interest,
+/// and the value is the voltage excess rather than the scaled margin when `by_excess`.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct MaxQuery {
+    pub(super) t_rho: f64,
+    pub(super) floor: f64,
+    pub(super) by_excess: bool,
+}
+
+impl MaxQuery {
+    pub(super) fn margin(t_rho: f64) -> Self {
+        MaxQuery {
+            t_rho,
+            floor: f64::NEG_INFINITY,
+            by_excess: false,
+        }
+    }
+}
+
+impl ReadoutTree {
+    /// Builds the node for ids[lo..hi] and returns its index (preorder: parents first).
+    /// `unit` holds the cone directions (d_p per neuron).
+    fn split(
+        &mut self,
+        unit: &[f64],
+        th: &[f64],
+        ids: &mut [u32],
+        lo: usize,
+        hi: usize,
+        parent: u32,
+    ) -> u32 {
+        let d = self.dp;
+        let part = &mut ids[lo..hi];
+        let mut c = vec![0.0; d];
+        for &i in part.iter() {
+            for k in 0..d {
+                c[k] += unit[i as usize * d + k];
+            }
+        }
+        // Cone around the normalised mean direction: for unit u within angle α of ĉ and z̃ at
+        // angle β from ĉ, uᵀz̃ ≤ ‖z̃‖ cos(max(0, β − α)).
+        let cn = c.iter().map(|v| v * v).sum::<f64>().sqrt();
+        if cn > 1e-9 {
+            for ck in c.iter_mut() {
+                *ck /= cn;
+            }
+        } else {
+            c.iter_mut().for_each(|v| *v = 0.0);
+            c[0] = 1.0;
+        }
+        let mut cos_min: f64 = 1.0;
+        let mut theta_min = f64::INFINITY;
+        for &i in part.iter() {
+            let dot: f64 = (0..d).map(|k| unit[i as usize * d + k] * c[k]).sum();
+            cos_min = cos_min.min(dot);
+            theta_min = theta_min.min(th[i as usize]);
+        }
+        // Widen α a little against rounding: the bound must stay an upper bound.
+        let alpha = (cos_min.clamp(-1.0, 1.0).acos() + 1e-9).min(std::f64::consts::PI);
+        let (sin_a, cos_a) = alpha.sin_cos();
+        let idx = self.nodes.len() as u32;
+        self.nodes.push(Node {
+            lo: lo as u32,
+            hi: hi as u32,
+            left: NONE,
+            right: NONE,
+            parent,
+            cos_a,
+            sin_a,
+            theta_min,
+            trace_min: 0.0,
+            trace_max: 0.0,
+        });
+        self.centers.extend_from_slice(&c);
+        if hi - lo > LEAF_SIZE {
+            // Split at the median along the coordinate of largest spread.
+            let spread = |k: usize| {
+                let (mut mn, mut mx) = (f64::INFINITY, f64::NEG_INFINITY);
+                for &i in part.iter() {
+                    let v = unit[i as usize * d + k];
+                    mn = mn.min(v);
+                    mx = mx.max(v);
+                }
+                mx - mn
+            };
+            let axis = (0..d)
+                .max_by(|&a, &b| spread(a).total_cmp(&spread(b)))
+                .unwrap_or(0);
+            let mid = part.len() / 2;
+            if spread(axis) <= 1e-12 {
+                // One direction (a pool): split by threshold instead, so that the nodes of
+                // the later recruits are dismissed by their θ_min.
+                part.select_nth_unstable_by(mid, |&a, &b| {
+                    th[a as usize].total_cmp(&th[b as usize]).then(a.cmp(&b))
+                });
+            } else {
+                part.select_nth_unstable_by(mid, |&a, &b| {
+                    unit[a as usize * d + axis].total_cmp(&unit[b as usize * d + axis])
+                });
+            }
+            let l = self.split(unit, th, ids, lo, lo + mid, idx);
+            let r = self.split(unit, th, ids, lo + mid, hi, idx);
+            self.nodes[idx as usize].left = l;
+            self.nodes[idx as usize].right = r;
+        }
+        idx
+    }
+
+    fn refresh(&mut self, k: usize) {
+        let nd = &self.nodes[k];
+        let (lo, hi) = if nd.left == NONE {
+            self.trace[nd.lo as usize..nd.hi as usize]
+                .iter()
+                .fold((f64::INFINITY, 0.0f64), |(a, b), &v| (a.min(v), b.max(v)))
+        } else {
+            let (l, r) = (
+                &self.nodes[nd.left as usize],
+                &self.nodes[nd.right as usize],
+            );
+            (l.trace_min.min(r.trace_min), l.trace_max.max(r.trace_max))
+        };
+        self.nodes[k].trace_min = lo;
+        self.nodes[k].trace_max = hi;
+    }
+
+    fn rebase(&mut self, t: f64) {
+        let f = (-self.lambda * (t - self.t_base)).exp();
+        self.trace.iter_mut().for_each(|v| *v *= f);
+        self.t_base = t;
+        // Children come after parents, so a reverse sweep refreshes bottom up.
+        for k in (0..self.nodes.len()).rev() {
+            self.refresh(k);
+        }
+    }
+
+    /// Upper bound of every scaled margin in node k, for z̃ as `z` holds it.
+    #[inline]
+    fn node_bound(&self, k: usize, z: &Projected, decay: f64) -> f64 {
+        let nd = &self.nodes[k];
+        // Traces are lowered by 1e-12 relative so rounding cannot make the bound too tight.
+        let offset = nd.theta_min + decay * nd.trace_min * (1.0 - 1e-12);
+        self.cone_max(k, z) - offset
+    }
+
+    /// Upper bound of uᵀv over the node's unit directions u, for v as `v` holds it:
+    /// ‖v‖cos(max(0, β − α)), β the angle of v from the axis ĉ. Written without a division
+    /// or (in a plane) a square root: ‖v‖cos(β − α) = (ĉᵀv)cos α + ‖v‖sin β·sin α, and
+    /// ‖v‖sin β is the part of v off the axis, a cross product when d_p = 2.
+    #[inline]
+    fn cone_max(&self, k: usize, v: &Projected) -> f64 {
+        let nd = &self.nodes[k];
+        let slack = self.tol * v.full;
+        let c = &self.centers[k * self.dp..(k + 1) * self.dp];
+        let along: f64 = c.iter().zip(&v.zp).map(|(a, b)| a * b).sum();
+        if along >= v.zpn * nd.cos_a {
+            return v.zpn + slack;
+        }
+        let off = if self.dp == 2 {
+            (c[0] * v.zp[1] - c[1] * v.zp[0]).abs()
+        } else {
+            (v.zpn * v.zpn - along * along).max(0.0).sqrt()
+        };
+        (along * nd.cos_a + off * nd.sin_a).min(v.zpn) + slack
+    }
+
+    /// Lower bound of the own roots (see `EventSim::own_root`) over node k.
+    #[inline]
+    fn node_root(&self, k: usize, z: &Projected, v: &Projected, decay: f64, q: &RootQuery) -> f64 {
+        let m = self.node_bound(k, z, decay) + q.slack;
+        let s = self.cone_max(k, v) + self.lambda * decay * self.nodes[k].trace_max * (1.0 + 1e-12);
+        quadratic_root(m.min(0.0), s, q.curv) * (1.0 - 1e-9)
+    }
+
+    /// Lower bound of neuron `pos`'s own root from its leaf data (no exponential).
+    #[inline]
+    fn leaf_root(
+        &self,
+        pos: usize,
+        z_read: &[f64],
+        v_read: &[f64],
+        norms: (f64, f64),
+        decay: f64,
+        q: &RootQuery,
+    ) -> f64 {
+        let u = &self.dirs[pos * self.d..(pos + 1) * self.d];
+        let m = self.leaf_score(pos, z_read, decay) + 1e-12 * norms.0 + q.slack;
+        let s = u.iter().zip(v_read).map(|(a, b)| a * b).sum::<f64>()
+            + 1e-12 * norms.1
+            + self.lambda * decay * self.trace[pos] * (1.0 + 1e-12);
+        quadratic_root(m.min(0.0), s, q.curv) * (1.0 - 1e-9)
+    }
+
+    #[inline]
+    fn leaf_score(&self, pos: usize, z_read: &[f64], decay: f64) -> f64 {
+        let u = &self.dirs[pos * self.d..(pos + 1) * self.d];
+        u.iter().zip(z_read).map(|(a, b)| a * b).sum::<f64>()
+            - self.theta[pos]
+            - decay * self.trace[pos] * (1.0 - 1e-12)
+    }
+}

@@ -1,0 +1,920 @@
+//! Event-driven simulation of a [`LatentNetwork`]: exact between spikes, spike times located
+//! to `time_tol_s` (default 1e-12 s) by steps that are proven crossing-free.
+//!
+//! **Bounds.** Work in scaled margins m_i = (a_iᵀz − κρ_i − T_i)/‖Uᵀa_i‖ (U: orthonormal
+//! basis of the readout span, z̃ = Uᵀz); neuron i fires when m_i ≥ 0. Over a substep from s
+//! with w = ż(s) = F z(s) + b and φ ≥ ‖F‖₂, ż(s+τ) = e^{Fτ}w, so
+//!
+//! ```text
+//!   first order:  ‖Uᵀ(z(s+τ) − z(s))‖ ≤ τ‖Uᵀw‖ + ‖UᵀF‖₂‖w‖(e^{φτ} − 1 − φτ)/φ²
+//!   second order: Uᵀz(s+τ) = z̃ + τUᵀw + r,  ‖r‖ ≤ Cτ²/2,  C = ‖UᵀF‖₂‖w‖e^{φh}  (τ ≤ h)
+//! ```
+//!
+//! (the Grönwall form (e^{φτ} − 1)/φ·‖w‖ is looser still). ρ only decays, so
+//! −κρ_i(s+τ) ≤ −κρ_i(s+h), and κρ_i(s+τ) ≥ κρ_i(s)(1 − λτ) for a linear bound.
+//!
+//! **Step.** After the spikes of an instant, each eligible neuron's own second-order bound
+//! m_i + τ·slope_i + Cτ²/2 (traces linearised, C for τ ≤ h₀ ≤ 1/‖F‖) has a first root r_i.
+//! The step h is the smallest of h₀, the end of the call, the next refractory end and, per
+//! population, the (k + 1)-th smallest r_i (k = min(`max_list_candidates`, 1), larger for
+//! pools); the candidates are the neurons with r_i < h, and every other neuron is proven
+//! silent over [s, s+h] by its own bound. The tree finds these roots best first, so one query
+//! gives both the length and the list. No candidates: take the step exactly. If more than k
+//! roots fall within 64 `time_tol_s` (a dense cap about to cross), the length comes instead
+//! from the leader's bound and the extrapolated-readout test: neuron i can only fire in
+//! [s, s+h] if max(m_i(z̃), m_i(z̃ + hUᵀw)) + Ch²/2 ≥ 0 (traces at s+h), shortened by
+//! Newton and halving while that lists too many.
+//!
+//! **Locating the spike.** Few candidates (≤ `max_list_candidates`): advance by the smallest
+//! root of the candidates' second-order bounds, recomputed from each new state. Each advance
+//! is provably crossing-free, and near a crossing it is a Newton step from the safe side
+//! (quadratic convergence, typically 1–3 iterations). Once the safe advance is below
+//! `time_tol_s`, the state moves by `time_tol_s` and fires there if some candidate is at or
+//! above threshold (so a spike is at most `time_tol_s` late). Many candidates (a dense cap
+//! of readout directions, large N in low d): the step is halved a few times, then bisected
+//! depth first with the first-order bound, left half first, down to `time_tol_s`.
+//! Either way an excursion above threshold lasting at least `time_tol_s` is never missed; a
+//! graze shorter than that can be.
+//!
+//! **Instants.** At a spike time the eligible neuron furthest above threshold fires, its jump
+//! is applied, and all neurons are checked again, until none is at or above threshold.
+//!
+//! **Candidate search.** [`CandidateSearch::Scan`] evaluates all N voltages (O(N·d));
+//! [`CandidateSearch::Tree`] keeps one cone tree per population over the unit readout
+//! directions (the index, in `cone_tree`), with threshold and self-reset-trace bounds per
+//! node, so the roots, the leading margin and the candidates cost O(d log N) plus the
+//! neurons actually near threshold. Both give the same spikes and substeps (tested).
+
+use std::cmp::Reverse;
+use std::collections::BinaryHeap;
+
+use nalgebra::DVector;
+use serde::Serialize;
+
+mod cone_tree;
+
+use cone_tree::{Collect, Forest, MaxQuery, RootQuery};
+
+use super::latent::{check_input, furthest_above_scan, LatentNetwork, LatentState, Propagator};
+use crate::error::{Result, SpindleError};
+use crate::record::spikes::SpikeRecorder;
+
+/// How the simulator finds neurons near threshold.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum CandidateSearch {
+    /// Evaluate every voltage: O(N·d) per query. The reference.
+    Scan,
+    /// Branch and bound over a cone tree of readout directions.
+    Tree,
+}
+
+/// Options of the event-driven simulator.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EventOptions {
+    /// Spikes are located to within this time, s (they are at most this late).
+    pub time_tol_s: f64,
+    /// Longest substep, s (rounded down to a power of two and to ≤ 1/‖F‖).
+    pub max_step_s: f64,
+    pub search: CandidateSearch,
+    /// Error out if more spikes than this happen at one instant (runaway); 0 = 16·N + 1024.
+    pub max_spikes_per_instant: usize,
+    /// Most candidates per population resolved by second-order advancement; a substep with
+    /// more in some population is first shortened, then bisected (0 = always bisect, for
+    /// testing that path). A population whose neurons share readout directions (pools) may
+    /// list up to 4× its largest such group + 64: those can all be near threshold at once,
+    /// and the tree cannot tell them apart.
+    pub max_list_candidates: usize,
+}
+
+impl Default for EventOptions {
+    fn default() -> Self {
+        EventOptions {
+            time_tol_s: 1e-12,
+            max_step_s: 1.0 / 64.0,
+            search: CandidateSearch::Tree,
+            max_spikes_per_instant: 0,
+            max_list_candidates: 24,
+        }
+    }
+}
+
+/// What the simulation cost so far.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct EventStats {
+    /// Spikes fired.
+    pub spikes: u64,
+    /// Distinct spike instants.
+    pub instants: u64,
+    /// Top-level substeps.
+    pub substeps: u64,
+    /// Single-neuron voltage (or margin) evaluations.
+    pub voltage_evals: u64,
+    /// Bisection nodes visited while locating spikes.
+    pub root_iters: u64,
+    /// Tree nodes visited.
+    pub tree_nodes: u64,
+    /// Substeps whose candidates were resolved by second-order advancement (few candidates).
+    pub refined_substeps: u64,
+    /// Substeps resolved by bisection over the tree (many candidates).
+    pub bisected_substeps: u64,
+    /// Substeps shortened because the first length had too many candidates (dense caps).
+    pub shortened_substeps: u64,
+}
+
+/// Most candidates a substep lists from the neurons' own bounds (per population).
+const ROOT_LIST: usize = 1;
+
+/// The event-driven simulator.
+#[derive(Debug, Clone)]
+pub struct EventSim {
+    net: LatentNetwork,
+    state: LatentState,
+    prop: Propagator,
+    opts: EventOptions,
+    stats: EventStats,
+    b: DVector<f64>,
+    tree: Option<Forest>,
+    h0: f64,
+    /// Start of the current substep (eligibility is fixed over it).
+    t_step_s: f64,
+    /// The candidate list was cut short: the bisection asks the tree instead.
+    many_candidates: bool,
+    /// The last substep proved every eligible neuron below threshold at its end.
+    end_proven: bool,
+    refractory_ends: BinaryHeap<Reverse<u64>>,
+    // Scratch, so the inner loop does not allocate.
+    /// z̃ = Uᵀz, the readout coordinates of the state being examined.
+    z_read: DVector<f64>,
+    /// w = ż = F z + b there.
+    w: DVector<f64>,
+    /// Uᵀw, the readout velocity.
+    v_read: DVector<f64>,
+    /// z̃ + τUᵀw, the extrapolated readout at the far end of a step.
+    z_read_far: DVector<f64>,
+    /// States at the start of each bisection level (depth-first search).
+    states: Vec<DVector<f64>>,
+    /// Candidate neurons of the current substep.
+    cand: Vec<u32>,
+    /// The state at a located crossing.
+    z_fire: DVector<f64>,
+    /// Most candidates listed per population (see [`EventOptions::max_list_candidates`]).
+    list_limits: Vec<usize>,
+    /// Per population, most candidates listed from own roots (≤ [`ROOT_LIST`]).
+    root_limits: Vec<usize>,
+    list_counts: Vec<usize>,
+    /// (neuron, own root) of a substep's first crossings, and one population's roots.
+    roots: Vec<(u32, f64)>,
+    pop_roots: Vec<f64>,
+}
+
+fn positive_time(field: &str, v: f64) -> Result<()> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(SpindleError::invalid(field, v, "must be finite and > 0"))
+    }
+}
+
+/// a_iᵀv in the readout basis (column i of `readout_proj`). Below 8 dimensions nalgebra's
+/// dot product of dynamic vectors is a plain left-to-right sum from 0, so this loop gives the
+/// same number bit for bit without its shape checks; longer vectors go through nalgebra.
+#[inline]
+fn readout_dot(net: &LatentNetwork, i: usize, v: &DVector<f64>) -> f64 {
+    let d = net.readout_rank();
+    if d < 8 {
+        let a = &net.readout_proj().as_slice()[i * d..(i + 1) * d];
+        let mut s = 0.0;
+        for (x, y) in a.iter().zip(v.as_slice()) {
+            s += x * y;
+        }
+        s
+    } else {
+        net.readout_proj().column(i).dot(v)
+    }
+}
+
+/// Per population: `base`, or 4× the largest group of its neurons with one readout direction
+/// + 64 if that is more and such a group exists (pools).
+fn list_limits(net: &LatentNetwork, base: usize) -> Vec<usize> {
+    let d = net.readout_rank();
+    let ap = net.readout_proj().as_slice();
+    let dir = |i: u32| {
+        let i = i as usize;
+        let nr = net.readout_norms()[i];
+        ap[i * d..(i + 1) * d]
+            .iter()
+            .map(move |v| (v / nr).to_bits())
+    };
+    // Neurons ordered by population, then direction (bitwise): groups are runs.
+    let mut order: Vec<u32> = (0..net.neurons() as u32).collect();
+    let pop = |i: u32| net.population_of()[i as usize];
+    order.sort_unstable_by(|&a, &b| pop(a).cmp(&pop(b)).then_with(|| dir(a).cmp(dir(b))));
+    let mut largest = vec![0usize; net.populations().len()];
+    for run in order.chunk_by(|&a, &b| pop(a) == pop(b) && dir(a).eq(dir(b))) {
+        let p = pop(run[0]) as usize;
+        largest[p] = largest[p].max(run.len());
+    }
+    largest
+        .iter()
+        .map(|&m| if m > 1 { base.max(4 * m + 64) } else { base })
+        .collect()
+}
+
+/// Smallest τ > 0 with Cτ²/2 + slope·τ + m = 0 for m ≤ 0, C ≥ 0, in the cancellation-free
+/// form; +∞ if the bound never reaches 0, 0 if m = 0.
+pub(super) fn quadratic_root(m: f64, slope: f64, curv: f64) -> f64 {
+    let r = -2.0 * m / (slope + (slope * slope - 2.0 * curv * m).sqrt());
+    if r.is_nan() {
+        // 0/0: m = 0 with slope ≤ 0 and C = 0.
+        if m == 0.0 {
+            0.0
+        } else {
+            f64::INFINITY
+        }
+    } else if r < 0.0 {
+        f64::INFINITY
+    } else {
+        r
+    }
+}
+
+/// e^x − 1 − x, rounded up, for x ≥ 0.
+fn expm1_minus_x(x: f64) -> f64 {
+    let v = if x < 1e-3 {
+        // Series; the next term is < x⁴/360·(x²/2) relative, far below the inflation.
+        0.5 * x * x * (1.0 + x / 3.0 + x * x / 12.0 + x * x * x / 60.0)
+    } else {
+        x.exp_m1() - x
+    };
+    v * (1.0 + 1e-9)
+}
+
+impl EventSim {
+    /// A simulator at t = 0 with state z0, constant input b = 0.
+    pub fn new(net: LatentNetwork, z0: DVector<f64>, opts: EventOptions) -> Result<Self> {
+        positive_time("time_tol_s", opts.time_tol_s)?;
+        positive_time("max_step_s", opts.max_step_s)?;
+        let state = net.initial_state(z0)?;
+        let d = net.dim();
+        let r = net.readout_rank();
+        // A power of two ≤ min(max_step, 1/‖F‖), so every step stays in the Taylor
+        // propagator's range (‖F‖h ≤ 1) and the curvature bound's e^{φh} ≤ e.
+        let cap = opts.max_step_s.min(1.0 / net.f_norm());
+        let h0 = 2f64.powi(cap.log2().floor() as i32);
+        // Steps of arbitrary length go through the propagator's Taylor path; only the longest
+        // (quiet stretches) recurs often enough to cache.
+        let mut prop = Propagator::new(&net);
+        prop.prepare(h0);
+        let tree = match opts.search {
+            CandidateSearch::Tree => Some(Forest::build(&net)),
+            CandidateSearch::Scan => None,
+        };
+        Ok(EventSim {
+            b: DVector::zeros(d),
+            z_read: DVector::zeros(r),
+            w: DVector::zeros(d),
+            v_read: DVector::zeros(r),
+            z_read_far: DVector::zeros(r),
+            states: (0..80).map(|_| DVector::zeros(d)).collect(),
+            cand: Vec::new(),
+            z_fire: DVector::zeros(d),
+            list_limits: list_limits(&net, opts.max_list_candidates),
+            root_limits: list_limits(&net, opts.max_list_candidates)
+                .iter()
+                .map(|&l| l.min(ROOT_LIST))
+                .collect(),
+            list_counts: vec![0; net.populations().len()],
+            roots: Vec::new(),
+            pop_roots: Vec::new(),
+            net,
+            state,
+            prop,
+            opts,
+            stats: EventStats::default(),
+            tree,
+            h0,
+            t_step_s: 0.0,
+            many_candidates: false,
+            end_proven: false,
+            refractory_ends: BinaryHeap::new(),
+        })
+    }
+
+    /// Sets the constant input b used from now on.
+    pub fn set_input(&mut self, b: DVector<f64>) -> Result<()> {
+        check_input(&self.net, &b)?;
+        self.b = b;
+        Ok(())
+    }
+
+    /// Silences (or releases) one neuron from the current time on.
+    pub fn set_silenced(&mut self, neuron: usize, silenced: bool) -> Result<()> {
+        self.state.set_silenced(neuron, silenced)
+    }
+
+    /// Replaces the whole silenced mask (length N).
+    pub fn set_silenced_mask(&mut self, mask: &[bool]) -> Result<()> {
+        self.state.set_silenced_mask(mask)
+    }
+
+    pub fn network(&self) -> &LatentNetwork {
+        &self.net
+    }
+    pub fn state(&self) -> &LatentState {
+        &self.state
+    }
+    pub fn t_s(&self) -> f64 {
+        self.state.t_s
+    }
+    pub fn z(&self) -> &DVector<f64> {
+        &self.state.z
+    }
+    pub fn stats(&self) -> EventStats {
+        self.stats
+    }
+    /// Matrix exponentials computed so far (setup and cache misses).
+    pub fn exponentials(&self) -> u64 {
+        self.prop.exponentials
+    }
+
+    /// All voltages V_i at the current time (O(N·d); for inspection).
+    pub fn voltages(&self) -> DVector<f64> {
+        let z_read = self.net.basis().transpose() * &self.state.z;
+        DVector::from_fn(self.net.neurons(), |i, _| {
+            self.state.voltage(&self.net, &z_read, i)
+        })
+    }
+
+    /// Simulates up to `t_end_s`, firing the spikes due at the start time first. Spikes due
+    /// exactly at `t_end_s` are fired by the next call.
+    pub fn advance(&mut self, t_end_s: f64, mut rec: Option<&mut SpikeRecorder>) -> Result<()> {
+        if !t_end_s.is_finite() || t_end_s < self.state.t_s {
+            return Err(SpindleError::invalid(
+                "t_end_s",
+                t_end_s,
+                format!("must be finite and ≥ the current time {}", self.state.t_s),
+            ));
+        }
+        // Inputs, masks or the state may have changed since the last call.
+        self.end_proven = false;
+        loop {
+            // A substep that proved everyone below threshold at its end needs no check there.
+            if !self.end_proven {
+                self.fire_instant(rec.as_deref_mut())?;
+            }
+            let t = self.state.t_s;
+            if t >= t_end_s {
+                break;
+            }
+            self.substep(t_end_s);
+        }
+        Ok(())
+    }
+
+    fn max_spikes_per_instant(&self) -> usize {
+        if self.opts.max_spikes_per_instant == 0 {
+            16 * self.net.neurons() + 1024
+        } else {
+            self.opts.max_spikes_per_instant
+        }
+    }
+
+    fn update_z_read(&mut self) {
+        self.z_read
+            .gemv_tr(1.0, self.net.basis(), &self.state.z, 0.0);
+    }
+
+    /// Fires, one at a time, every neuron at or above threshold now.
+    fn fire_instant(&mut self, mut rec: Option<&mut SpikeRecorder>) -> Result<()> {
+        let cap = self.max_spikes_per_instant();
+        let mut fired = 0usize;
+        loop {
+            self.update_z_read();
+            let best = match self.opts.search {
+                CandidateSearch::Scan => {
+                    self.stats.voltage_evals += self.net.neurons() as u64;
+                    furthest_above_scan(&self.net, &self.state, &self.z_read)
+                }
+                CandidateSearch::Tree => self.furthest_above_tree(),
+            };
+            let Some((i, _)) = best else { break };
+            if fired >= cap {
+                return Err(SpindleError::invalid(
+                    "network",
+                    format!("{fired} spikes at t = {} s", self.state.t_s),
+                    "runaway: jumps do not bring voltages below threshold",
+                ));
+            }
+            self.state.spike(&self.net, i);
+            if let Some(tree) = self.tree.as_mut() {
+                let t = self.state.t_s;
+                tree.on_spike(i, self.state.rho_at(&self.net, i, t), t);
+            }
+            fired += 1;
+            self.stats.spikes += 1;
+            let refr = self.net.pop(i).refractory_s;
+            if refr > 0.0 {
+                self.refractory_ends
+                    .push(Reverse((self.state.t_s + refr).to_bits()));
+            }
+            if let Some(r) = rec.as_deref_mut() {
+                r.record(self.state.t_s, i as u32, self.net.population_of()[i]);
+            }
+        }
+        if fired > 0 {
+            self.stats.instants += 1;
+        }
+        Ok(())
+    }
+
+    /// The eligible neuron furthest above threshold (largest V_i − T_i ≥ 0, ties to the lowest
+    /// index, as the scan decides it), by best-first search: after a large kick many
+    /// neurons can be above threshold at once, and only the furthest matters.
+    fn furthest_above_tree(&mut self) -> Option<(usize, f64)> {
+        let tree = self.tree.as_mut().expect("tree search has a tree");
+        let (net, state, z_read) = (&self.net, &self.state, &self.z_read);
+        let t = state.t_s;
+        let mut best: Option<(usize, f64)> = None;
+        let q = MaxQuery {
+            t_rho: t,
+            floor: 0.0,
+            by_excess: true,
+        };
+        tree.max_exact(z_read.as_slice(), q, &mut self.stats, |i| {
+            if !state.eligible(net, i, t) {
+                return None;
+            }
+            let ex = state.voltage(net, z_read, i) - net.thresholds()[i];
+            if ex >= 0.0 && best.is_none_or(|(bi, bx)| ex > bx || (ex == bx && i < bi)) {
+                best = Some((i, ex));
+            }
+            Some(ex)
+        });
+        best
+    }
+
+    /// Scaled margin of neuron i with z̃ = `z_read`, its trace evaluated at `t_rho`.
+    #[inline]
+    fn scaled_margin(
+        net: &LatentNetwork,
+        state: &LatentState,
+        z_read: &DVector<f64>,
+        i: usize,
+        t_rho: f64,
+    ) -> f64 {
+        Self::margin_given_reset(net, z_read, i, state.reset_term(net, i, t_rho))
+    }
+
+    /// [`Self::scaled_margin`] with the reset term κρ_i already evaluated (the same number,
+    /// so callers that need it twice at one time pay for one exponential).
+    #[inline]
+    fn margin_given_reset(net: &LatentNetwork, z_read: &DVector<f64>, i: usize, reset: f64) -> f64 {
+        let v = readout_dot(net, i, z_read) - reset;
+        (v - net.thresholds()[i]) / net.readout_norms()[i]
+    }
+
+    /// B(h) in scaled units for the current w = ż and its readout part, plus rounding slack.
+    fn bound(&self, h: f64, wn: f64, v_read_norm: f64, z_read_norm: f64) -> f64 {
+        let phi = self.net.f_norm();
+        h * v_read_norm
+            + self.net.uf_norm() * wn * expm1_minus_x(phi * h) / (phi * phi)
+            + 1e-12 * z_read_norm
+            + f64::MIN_POSITIVE
+    }
+
+    /// w = F z + b for z = `z`, returns (‖w‖, ‖Uᵀw‖).
+    fn velocity(&mut self, z_index: Option<usize>) -> (f64, f64) {
+        let z = match z_index {
+            Some(k) => &self.states[k],
+            None => &self.state.z,
+        };
+        self.w.copy_from(&self.b);
+        self.w.gemv(1.0, self.net.f(), z, 1.0);
+        self.v_read.gemv_tr(1.0, self.net.basis(), &self.w, 0.0);
+        (self.w.norm(), self.v_read.norm())
+    }
+
+    /// One substep from the current time: choose a length, prove the non-candidates safe
+    /// over it, and resolve the candidates (second-order advancement if few, bisection if
+    /// many). Ends at the substep's end or at a spike time.
+    fn substep(&mut self, t_end_s: f64) {
+        self.stats.substeps += 1;
+        let t = self.state.t_s;
+        self.t_step_s = t;
+        let tol = self.opts.time_tol_s;
+        // The step may not run past the end of the call or a refractory end.
+        while let Some(&Reverse(bits)) = self.refractory_ends.peek() {
+            if f64::from_bits(bits) <= t {
+                self.refractory_ends.pop();
+            } else {
+                break;
+            }
+        }
+        let mut t_stop = t_end_s;
+        if let Some(&Reverse(bits)) = self.refractory_ends.peek() {
+            t_stop = t_stop.min(f64::from_bits(bits));
+        }
+        let h_lim = t_stop - t;
+        let full = h_lim.min(self.h0);
+
+        self.update_z_read();
+        let (wn, _) = self.velocity(None);
+        let phi = self.net.f_norm();
+        // Bounds the second derivative of the readout over any τ ≤ full (φ·full ≤ 1).
+        let curv = self.net.uf_norm() * wn * (phi * full).exp() * (1.0 + 1e-9);
+        let slack = 1e-12 * self.z_read.norm();
+
+        // Length and list in one query: the step ends where the (limit + 1)-th neuron's own
+        // bound could first reach threshold, and lists those that could before.
+        let h_first = self.first_crossings(t, full, curv, slack);
+        let tau = if h_first >= full || h_first >= 64.0 * tol {
+            self.many_candidates = false;
+            h_first.min(full)
+        } else {
+            self.dense_step(t, full, curv, slack)
+        };
+        let (h, t_new) = if tau >= h_lim {
+            (h_lim, t_stop)
+        } else {
+            (tau, t + tau)
+        };
+        // At a refractory end a neuron becomes eligible, possibly above threshold.
+        self.end_proven = t_new < t_stop || t_stop >= t_end_s;
+
+        if self.many_candidates {
+            self.stats.bisected_substeps += 1;
+            self.states[0].copy_from(&self.state.z);
+            if let Some(tf) = self.search(t, h, 0) {
+                self.state.z.copy_from(&self.z_fire);
+                // Sums of halves may round past the step's end.
+                self.state.t_s = tf.min(t_new);
+                self.end_proven = false;
+                return;
+            }
+        } else if !self.cand.is_empty() {
+            self.stats.refined_substeps += 1;
+            if let Some(tf) = self.refine(t, t_new, h) {
+                self.state.z.copy_from(&self.z_fire);
+                self.state.t_s = tf;
+                self.end_proven = false;
+                return;
+            }
+        }
+        self.prop.advance(&mut self.state.z, &self.b, h);
+        self.state.t_s = t_new;
+    }
+
+    /// A dense cap of readouts, more than the limit about to cross within 64 `time_tol_s`:
+    /// the length from the leader's bound, shortened by Newton on the extrapolated maximum
+    /// and halving, then bisection if the list is still too long. Returns the length and
+    /// leaves `cand` / `many_candidates` set.
+    fn dense_step(&mut self, t: f64, full: f64, curv: f64, slack: f64) -> f64 {
+        let tol = self.opts.time_tol_s;
+        let (m_lead, lead) = self.leading_margin(t, t, false);
+        let mut tau = match lead {
+            None => full,
+            Some(i) => {
+                let slope = self.margin_slope(i, t);
+                quadratic_root(m_lead.min(0.0), slope, curv).min(full)
+            }
+        };
+        tau = tau.max(tol.min(full));
+        self.collect_candidates(t, tau, curv, slack);
+        if self.many_candidates {
+            self.stats.shortened_substeps += 1;
+        }
+        if self.many_candidates && lead.is_some() {
+            // Directions other than the leader's reach threshold first (a dense cap of
+            // readouts): g(τ) = max_i m_i(z̃ + τUᵀw) is convex and piecewise linear, so Newton
+            // from the right walks down to its root, the first linearised crossing of anyone.
+            for _ in 0..4 {
+                self.z_read_far.copy_from(&self.z_read);
+                self.z_read_far.axpy(tau, &self.v_read, 1.0);
+                let (g, arg) = self.leading_margin(t, t, true);
+                let Some(i) = arg else { break };
+                let slope = self.margin_slope(i, t);
+                if g <= 0.0 || slope <= 0.0 {
+                    break;
+                }
+                tau = (tau - g / slope).max(tol.min(full));
+            }
+            self.collect_candidates(t, tau, curv, slack);
+        }
+        // Still too many: shorter steps; give up halving near the tolerance.
+        while self.many_candidates && tau > 64.0 * tol {
+            tau *= 0.5;
+            self.collect_candidates(t, tau, curv, slack);
+        }
+        tau
+    }
+
+    /// Neuron i's own crossing bound from the current state: the first root of
+    /// m_i + slack + τ·slope_i + Cτ²/2 (traces at t, linearised), ∞ if never; `None` if i
+    /// may not fire at t.
+    #[inline]
+    fn own_root(&self, i: usize, t: f64, curv: f64, slack: f64) -> Option<f64> {
+        if !self.state.eligible(&self.net, i, t) {
+            return None;
+        }
+        let reset = self.state.reset_term(&self.net, i, t);
+        let m = (Self::margin_given_reset(&self.net, &self.z_read, i, reset) + slack).min(0.0);
+        Some(quadratic_root(m, self.slope_given_reset(i, reset), curv))
+    }
+
+    /// Step length and candidate list of a substep from the neurons' own bounds: h is the
+    /// smallest of `full` and, per population, the (limit + 1)-th smallest root; `cand` gets
+    /// every eligible neuron whose root is < h. Every other neuron is proven below threshold
+    /// over [t, t + h] by its own bound. Scan and tree give the same h and the same set.
+    fn first_crossings(&mut self, t: f64, full: f64, curv: f64, slack: f64) -> f64 {
+        self.cand.clear();
+        self.roots.clear();
+        let mut h = full;
+        if self.tree.is_some() {
+            let mut tree = self.tree.take().expect("checked");
+            let q = RootQuery {
+                horizon: full,
+                curv,
+                slack,
+                t_rho: t,
+                limits: &self.root_limits,
+            };
+            let mut stats = self.stats;
+            let mut roots = std::mem::take(&mut self.roots);
+            h = tree.first_roots(
+                self.z_read.as_slice(),
+                self.v_read.as_slice(),
+                q,
+                &mut roots,
+                &mut stats,
+                |i| self.own_root(i, t, curv, slack),
+            );
+            self.roots = roots;
+            self.stats = stats;
+            self.tree = Some(tree);
+        } else {
+            let pops = self.net.populations().len();
+            for p in 0..pops {
+                self.pop_roots.clear();
+                for i in 0..self.net.neurons() {
+                    if self.net.population_of()[i] as usize != p {
+                        continue;
+                    }
+                    self.stats.voltage_evals += 1;
+                    if let Some(r) = self.own_root(i, t, curv, slack) {
+                        if r < full {
+                            self.pop_roots.push(r);
+                            self.roots.push((i as u32, r));
+                        }
+                    }
+                }
+                let k = self.root_limits[p] + 1;
+                if self.pop_roots.len() >= k {
+                    let (_, kth, _) = self.pop_roots.select_nth_unstable_by(k - 1, f64::total_cmp);
+                    h = h.min(*kth);
+                }
+            }
+        }
+        for &(i, r) in &self.roots {
+            if r < h {
+                self.cand.push(i);
+            }
+        }
+        h
+    }
+
+    /// d/dτ upper bound of neuron i's scaled margin from the current z̃ (readout velocity
+    /// `v_read`) and its trace decay.
+    fn margin_slope(&self, i: usize, t: f64) -> f64 {
+        self.slope_given_reset(i, self.state.reset_term(&self.net, i, t))
+    }
+
+    /// [`Self::margin_slope`] with the reset term κρ_i(t) already evaluated.
+    #[inline]
+    fn slope_given_reset(&self, i: usize, reset: f64) -> f64 {
+        let nr = self.net.readout_norms()[i];
+        readout_dot(&self.net, i, &self.v_read) / nr + self.net.pop(i).lambda_rho_per_s * reset / nr
+    }
+
+    /// The eligible neuron (eligibility at t) with the largest scaled margin at z̃ (or at the
+    /// extrapolated z̃ + τUᵀw in `z_read_far` when `far`), traces at `t_rho`; ties: lowest index.
+    fn leading_margin(&mut self, t: f64, t_rho: f64, far: bool) -> (f64, Option<usize>) {
+        let (mut best, mut arg) = (f64::NEG_INFINITY, None);
+        let z_read = if far { &self.z_read_far } else { &self.z_read };
+        match self.opts.search {
+            CandidateSearch::Scan => {
+                for i in 0..self.net.neurons() {
+                    if self.state.eligible(&self.net, i, t) {
+                        self.stats.voltage_evals += 1;
+                        let m = Self::scaled_margin(&self.net, &self.state, z_read, i, t_rho);
+                        if m > best {
+                            (best, arg) = (m, Some(i));
+                        }
+                    }
+                }
+            }
+            CandidateSearch::Tree => {
+                let tree = self.tree.as_mut().expect("tree search has a tree");
+                let (net, state) = (&self.net, &self.state);
+                tree.max_exact(
+                    z_read.as_slice(),
+                    MaxQuery::margin(t_rho),
+                    &mut self.stats,
+                    |i| {
+                        if !state.eligible(net, i, t) {
+                            return None;
+                        }
+                        let m = Self::scaled_margin(net, state, z_read, i, t_rho);
+                        if m > best || (m == best && arg.is_some_and(|a| i < a)) {
+                            (best, arg) = (m, Some(i));
+                        }
+                        Some(m)
+                    },
+                );
+            }
+        }
+        (best, arg)
+    }
+
+    /// Candidates for [t, t+τ]: neuron i can only reach threshold there if
+    /// max(m_i(z̃), m_i(z̃ + τUᵀw)) + Cτ²/2 ≥ 0, margins with traces at t+τ (each margin is
+    /// linear in the extrapolated readout, so its maximum over the step is at an end). Sets
+    /// `cand` and `many_candidates`.
+    fn collect_candidates(&mut self, t: f64, tau: f64, curv: f64, slack: f64) {
+        let lower = -(0.5 * curv * tau * tau + slack);
+        self.z_read_far.copy_from(&self.z_read);
+        self.z_read_far.axpy(tau, &self.v_read, 1.0);
+        self.cand.clear();
+        let t_rho = t + tau;
+        if let Some(tree) = self.tree.as_mut() {
+            let (net, state) = (&self.net, &self.state);
+            // Each end on its own may hold at most the limit, so that an early cut-off
+            // always means the union is over the limit too (as the scan decides it).
+            let q = Collect {
+                lower,
+                t_rho,
+                limits: &self.list_limits,
+            };
+            let complete = tree.collect_pair(
+                self.z_read.as_slice(),
+                self.z_read_far.as_slice(),
+                q,
+                &mut self.cand,
+                &mut self.stats,
+                |i| state.eligible(net, i, t),
+            );
+            // Each neuron is listed at most once, and every use of the list (a minimum, a
+            // maximum, an any) is independent of its order: no sort needed.
+            if !complete {
+                // Too many already: the list is not used (the tree answers instead).
+                self.cand.clear();
+                self.many_candidates = true;
+                return;
+            }
+        } else {
+            self.cand.extend(0..self.net.neurons() as u32);
+        }
+        let (net, state, near, far) = (&self.net, &self.state, &self.z_read, &self.z_read_far);
+        let stats = &mut self.stats;
+        self.cand.retain(|&c| {
+            let i = c as usize;
+            state.eligible(net, i, t) && {
+                stats.voltage_evals += 2;
+                let reset = state.reset_term(net, i, t_rho);
+                Self::margin_given_reset(net, near, i, reset)
+                    .max(Self::margin_given_reset(net, far, i, reset))
+                    >= lower
+            }
+        });
+        let counts = &mut self.list_counts;
+        counts.iter_mut().for_each(|c| *c = 0);
+        for &c in &self.cand {
+            counts[net.population_of()[c as usize] as usize] += 1;
+        }
+        self.many_candidates = counts.iter().zip(&self.list_limits).any(|(c, l)| c > l);
+    }
+
+    /// Largest scaled margin among the candidates for z̃ = `z_read`, traces taken at `t_rho` (the
+    /// end of the sub-interval: the relaxation). Few candidates are tested one by one; many (a dense
+    /// cap of directions near the maximum) through the tree over all eligible neurons, which
+    /// only adds neurons already proven safe, so the answer can only be more cautious.
+    fn max_candidate_margin(&mut self, t_rho: f64) -> f64 {
+        let use_list = !self.many_candidates || self.tree.is_none();
+        if use_list {
+            self.stats.voltage_evals += self.cand.len() as u64;
+            let (net, state, z_read) = (&self.net, &self.state, &self.z_read);
+            self.cand
+                .iter()
+                .map(|&c| Self::scaled_margin(net, state, z_read, c as usize, t_rho))
+                .fold(f64::NEG_INFINITY, f64::max)
+        } else {
+            let t0 = self.t_step_s;
+            let tree = self.tree.as_mut().expect("checked above");
+            let (net, state, z_read) = (&self.net, &self.state, &self.z_read);
+            tree.max_exact(
+                z_read.as_slice(),
+                MaxQuery::margin(t_rho),
+                &mut self.stats,
+                |i| {
+                    state
+                        .eligible(net, i, t0)
+                        .then(|| Self::scaled_margin(net, state, z_read, i, t_rho))
+                },
+            )
+        }
+    }
+
+    /// First crossing of a (short, complete) candidate list in [t, t+h] by conservative
+    /// advancement on a second-order bound. With w = ż(s), ũ_c the unit readout and
+    /// C = ‖UᵀF‖‖w‖e^{φ(t+h−s)} bounding the readout's second derivative, the scaled margin
+    /// obeys m_c(s+τ) ≤ m_c(s) + τ(ũ_cᵀUᵀw + κρ_c λ/‖Uᵀa_c‖) + Cτ²/2 (the trace term uses
+    /// e^{−x} ≥ 1 − x), so the smallest positive root over the candidates is a provably safe
+    /// advance. Near a crossing this is a Newton step from the safe side and converges
+    /// quadratically; once the safe advance is below `time_tol_s` the state is moved by
+    /// `time_tol_s` and fires there if some candidate is at or above threshold.
+    fn refine(&mut self, t: f64, t_stop: f64, h: f64) -> Option<f64> {
+        let tol = self.opts.time_tol_s;
+        let phi = self.net.f_norm();
+        let t_end = t + h;
+        let mut s = t;
+        self.states[0].copy_from(&self.state.z);
+        loop {
+            self.stats.root_iters += 1;
+            let (wn, _) = self.velocity(Some(0));
+            self.z_read
+                .gemv_tr(1.0, self.net.basis(), &self.states[0], 0.0);
+            let rem = t_end - s;
+            let curv = self.net.uf_norm() * wn * (phi * rem).exp() * (1.0 + 1e-9);
+            let slack = 1e-12 * self.z_read.norm();
+            let mut tau = f64::INFINITY;
+            self.stats.voltage_evals += self.cand.len() as u64;
+            for &c in &self.cand {
+                let i = c as usize;
+                let reset = self.state.reset_term(&self.net, i, s);
+                let m =
+                    (Self::margin_given_reset(&self.net, &self.z_read, i, reset) + slack).min(0.0);
+                tau = tau.min(quadratic_root(m, self.slope_given_reset(i, reset), curv));
+            }
+            if s + tau >= t_end {
+                return None;
+            }
+            let step = if tau > tol { tau } else { tol.min(rem) };
+            self.prop.advance(&mut self.states[0], &self.b, step);
+            s += step;
+            if s >= t_end {
+                // Moved by the tolerance onto the end without a proof: check there.
+                self.end_proven = false;
+                return None;
+            }
+            if tau <= tol {
+                // Within the tolerance of a possible crossing: fire if someone is over.
+                self.z_read
+                    .gemv_tr(1.0, self.net.basis(), &self.states[0], 0.0);
+                self.stats.voltage_evals += self.cand.len() as u64;
+                let over = self.cand.iter().any(|&c| {
+                    Self::scaled_margin(&self.net, &self.state, &self.z_read, c as usize, s) >= 0.0
+                });
+                if over {
+                    self.z_fire.copy_from(&self.states[0]);
+                    return Some(s.min(t_stop));
+                }
+            }
+        }
+    }
+
+    /// First crossing among the candidates in [s, s+len], with states[depth] = z(s).
+    /// On success z at the crossing is in `z_fire` and its time is returned.
+    fn search(&mut self, s: f64, len: f64, depth: usize) -> Option<f64> {
+        self.stats.root_iters += 1;
+        let (wn, v_read_norm) = self.velocity(Some(depth));
+        self.z_read
+            .gemv_tr(1.0, self.net.basis(), &self.states[depth], 0.0);
+        let z_read_norm = self.z_read.norm();
+        let bnd = self.bound(len, wn, v_read_norm, z_read_norm);
+        if self.max_candidate_margin(s + len) + bnd < 0.0 {
+            return None;
+        }
+        let deepest = depth + 2 >= self.states.len();
+        let (lower, upper) = self.states.split_at_mut(depth + 1);
+        let (zs, znext) = (&lower[depth], &mut upper[0]);
+        if len <= self.opts.time_tol_s || deepest {
+            znext.copy_from(zs);
+            self.prop.advance(znext, &self.b, len);
+            self.z_read.gemv_tr(1.0, self.net.basis(), znext, 0.0);
+            let t_end = s + len;
+            if self.max_candidate_margin(t_end) >= 0.0 {
+                self.z_fire.copy_from(&self.states[depth + 1]);
+                return Some(t_end);
+            }
+            return None;
+        }
+        let half = 0.5 * len;
+        znext.copy_from(zs);
+        if let Some(tf) = self.search(s, half, depth + 1) {
+            return Some(tf);
+        }
+        let (lower, upper) = self.states.split_at_mut(depth + 1);
+        upper[0].copy_from(&lower[depth]);
+        self.prop.advance(&mut upper[0], &self.b, half);
+        self.search(s + half, half, depth + 1)
+    }
+}
