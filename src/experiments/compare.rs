@@ -677,6 +677,21 @@ fn write_folder(dir: &Path, cfg: &ComparisonConfig, results: &[Comparison]) -> R
         &[count],
         raster.populations(),
     )?;
+    // The same spikes in the standard spike file (crate::export::spikes).
+    let run_end = run
+        .fall_time_s_spiking
+        .unwrap_or(cfg.sim.warmup_s + cfg.sim.duration_s);
+    let t_stop = (cfg.sim.warmup_s + cfg.output.raster_window_s).min(run_end);
+    crate::export::spikes::write_spikes(
+        &dir.join(crate::export::spikes::SPIKES_FILE),
+        &crate::export::spikes::SpikeView::of_recorder(
+            raster,
+            cfg.sim.warmup_s,
+            t_stop.max(cfg.sim.warmup_s),
+            &LAYER_NAMES,
+            &run.layer_sizes,
+        ),
+    )?;
     let mut offset = 0;
     let layers: Vec<serde_json::Value> = (0..3)
         .map(|l| {

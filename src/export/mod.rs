@@ -5,6 +5,7 @@ pub mod atomic;
 pub mod figures;
 pub mod manifest;
 pub mod npy;
+pub mod spikes;
 
 use crate::error::{Result, SpindleError};
 

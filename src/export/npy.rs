@@ -44,6 +44,32 @@ fn write_array<T: AutoSerialize, W: Write>(w: W, shape: &[u64], data: &[T]) -> i
     writer.finish()
 }
 
+/// Characters of the longest string (numpy's `<U` width; at least 1, as numpy writes `<U1`
+/// for empty strings).
+fn str_width(data: &[&str]) -> usize {
+    data.iter()
+        .map(|s| s.chars().count())
+        .max()
+        .unwrap_or(0)
+        .max(1)
+}
+
+/// Streams a string array as `<U{width}` (UTF-32, what `np.array(["a", "bc"])` holds).
+fn write_str_array<W: Write>(w: W, shape: &[u64], data: &[&str]) -> io::Result<()> {
+    let dtype: npyz::TypeStr = format!("<U{}", str_width(data))
+        .parse()
+        .map_err(|e| io::Error::new(io::ErrorKind::InvalidInput, format!("{e}")))?;
+    let mut writer = npyz::WriteOptions::<str>::new()
+        .dtype(npyz::DType::Plain(dtype))
+        .shape(shape)
+        .writer(w)
+        .begin_nd()?;
+    for s in data {
+        writer.push(s)?;
+    }
+    writer.finish()
+}
+
 /// Writes `data` (C order) with `shape` to `path` as a `.npy` file, atomically.
 ///
 /// The dtype follows `T` (`f64` → `<f8`, `u32` → `<u4`, `u8` → `|u1`, …).
@@ -101,6 +127,8 @@ pub enum NpzData<'a> {
     F64(&'a [f64]),
     U32(&'a [u32]),
     U8(&'a [u8]),
+    /// Text, stored as numpy's fixed-width unicode (`<U{longest}`), e.g. layer names.
+    Str(&'a [&'a str]),
 }
 
 impl NpzData<'_> {
@@ -109,6 +137,7 @@ impl NpzData<'_> {
             NpzData::F64(d) => d.len(),
             NpzData::U32(d) => d.len(),
             NpzData::U8(d) => d.len(),
+            NpzData::Str(d) => d.len(),
         }
     }
 
@@ -117,6 +146,7 @@ impl NpzData<'_> {
             NpzData::F64(d) => 8 * d.len() as u64,
             NpzData::U32(d) => 4 * d.len() as u64,
             NpzData::U8(d) => d.len() as u64,
+            NpzData::Str(d) => 4 * (d.len() * str_width(d)) as u64,
         }
     }
 }
@@ -164,6 +194,7 @@ pub fn write_npz(path: &Path, arrays: &[NpzEntry]) -> Result<()> {
                 NpzData::F64(d) => write_array(&mut zip, entry.shape, d)?,
                 NpzData::U32(d) => write_array(&mut zip, entry.shape, d)?,
                 NpzData::U8(d) => write_array(&mut zip, entry.shape, d)?,
+                NpzData::Str(d) => write_str_array(&mut zip, entry.shape, d)?,
             }
         }
         let mut w = zip.finish().map_err(io::Error::from)?;
