@@ -8,8 +8,8 @@ pub fn main() -> spindle::Result<()> {
     // The bicycle network costs about 2 s of CPU per simulated second: a short run.
     let problem = Problem::bdp()?
         .sigma(1e-8)
-        .warmup_s(1.0)
-        .duration_s(2.0)
+        .warmup_s(0.5)
+        .duration_s(1.5)
         .build()?;
     let rate = problem.run_rate()?;
     let spiking = problem.run_spiking(&problem.default_network()?)?;
