@@ -132,11 +132,14 @@ def compile_network(
 
 
 def _read_json(path: Path) -> Any:
+    """The parsed JSON file at ``path``."""
     with open(path) as f:
         return json.load(f)
 
 
 def _read_spikes(path: Path) -> Dict[str, Any]:
+    """``spikes.npz`` as a dict: arrays as stored, ``t_start``/``t_stop`` as floats and
+    ``layer_names`` as a list of str."""
     with np.load(path) as z:
         out = {k: z[k] for k in z.files}
     for k in ("t_start", "t_stop"):
@@ -196,6 +199,7 @@ class Run:
         return {n: int(c) for n, c in zip(self.spikes["layer_names"], counts)}
 
     def __repr__(self) -> str:
+        """Folder and what was found in it."""
         return (
             f"Run({str(self.folder)!r}, {len(self.summary)} summary rows, "
             f"{len(self.arrays)} arrays, spikes={'yes' if self.spikes else 'no'})"

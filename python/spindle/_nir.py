@@ -90,6 +90,7 @@ def to_nir(network: Union[str, Dict[str, Any]], **compile_kwargs: Any):
             raise ValueError("readout blocks are coupled: not expressible as LI nodes")
 
     def aff(weight: np.ndarray, bias=None) -> Any:
+        """An Affine node (zero bias unless given)."""
         weight = np.ascontiguousarray(weight, dtype=np.float64)
         b = np.zeros(weight.shape[0]) if bias is None else np.asarray(bias, dtype=np.float64)
         return nir.Affine(weight=weight, bias=b)

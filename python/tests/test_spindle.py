@@ -29,7 +29,7 @@ def test_synth_bicycles_and_whipple():
     bdp = spindle.synth("bdp", sigma=1e-7)
     assert bdp["K"].shape == (2, 6) and "plant" in bdp
     w = spindle.synth("whipple", speed_mps=5.0)
-    assert "eigenvalues" in w or len(w) > 0
+    assert w["M"].shape == (2, 2) and w["speed_mps"] == 5.0
 
 
 def test_errors_carry_the_cli_message(cli, tmp_path):
