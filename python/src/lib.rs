@@ -100,9 +100,6 @@ fn json_to_py<'py>(py: Python<'py>, v: &serde_json::Value) -> PyResult<Bound<'py
     })
 }
 
-/// synth(plant, dt_s=0.01, sigma=1.0, speed_mps=5.0, params=None)
-/// --
-///
 /// The controller of `spindle synth PLANT --json` as a dict (see `spindle.synth`).
 #[pyfunction]
 #[pyo3(signature = (plant, dt_s=0.01, sigma=1.0, speed_mps=5.0, params=None))]
@@ -263,9 +260,6 @@ fn compiled_to_py<'py>(
     Ok(d)
 }
 
-/// compile_network(plant, network=None, network_is_text=False, sigma=None, dt_s=0.01, neurons=None)
-/// --
-///
 /// The compiled network's arrays as a dict (see `spindle.compile_network`).
 #[pyfunction]
 #[pyo3(signature = (plant, network=None, network_is_text=false, sigma=None, dt_s=0.01, neurons=None))]
@@ -346,9 +340,6 @@ fn interruptible<T: Send + 'static>(
     }
 }
 
-/// run_config(path=None, text=None, origin="config (dict)", base_dir=None, out=None, threads=None)
-/// --
-///
 /// Runs an experiment config like `spindle run`; returns (folder, summary_text, complete).
 #[pyfunction]
 #[pyo3(signature = (path=None, text=None, origin="config (dict)".to_string(), base_dir=None, out=None, threads=None))]
