@@ -5,7 +5,7 @@
 //! several sensory channels: the mean of the diagonal); var(f) = var(m); corr(m, f)² equals the
 //! shared variance (0.5). Motor components are independent with equal variance.
 //!
-//! Kalman weights for the timing of DESIGN.md, x_{k+1} = A_dt x + B_dt u + B_dt m and
+//! Kalman weights for the loop timing of `sim::closed_loop`, x_{k+1} = A_dt x + B_dt u + B_dt m and
 //! y_k = C_comp x + B_lo (m − f) + s:
 //!   Qn = B_dt Σm B_dtᵀ,  Rn = B_lo (Σm − Σmf − Σfm + Σf) B_loᵀ + Σs,  Nn = B_dt (Σm − Σmf) B_loᵀ.
 

@@ -11,7 +11,7 @@
 //!    DP(1,1) = −m2 L1 g and DP(2,2) = −m2 l2 g. The Methods print +m2 L1 g; in Meijaard's
 //!    convention (z down, K0 roll entry m_T z_T = −m_T h_T < 0, gravity destabilising) the
 //!    upper body's weight carried at the pelvis must enter with the same sign as K0's roll
-//!    entry, so −m2 L1 g (DESIGN.md; the open-loop test shows the gravitational instability).
+//!    entry, so −m2 L1 g (Meijaard's sign convention; the open-loop test shows the gravitational instability).
 //! 3. Steering and pelvic stiffness and damping, the same coefficients as the SDP
 //!    ([`super::sdp::RiderParams::joints`]): k_s, c_s on δ; k_p, c_p on θ1 − θ2.
 //!

@@ -18,7 +18,7 @@
 //! α(δ) = v² cos β(δ) tan δ / W,   β ≈ w_r δ / W  (or β = atan(w_r tan δ / W))   (Eq. 13 ff.)
 //! ```
 //!
-//! Two deliberate departures from the equations as printed (DESIGN.md, checked on a prototype):
+//! Two deliberate departures from the equations as printed (each checked on a prototype and tested):
 //! the (2,1) velocity term is −d4 sin(θ1−θ2) θ̇1 (the Lagrangian form; the print has +), and
 //! the pelvic torque acts between the rods, [−T_θ, +T_θ] on (θ1, θ2) — the printed [0, T_θ]
 //! is kept as [`PelvicTorque::PaperLiteral`].

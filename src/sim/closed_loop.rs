@@ -1,4 +1,4 @@
-//! The sampled closed loop of DESIGN.md ("Timing"):
+//! The sampled closed loop and its timing:
 //!
 //! at t_k the controller commands u_k; the plant receives z_k = sat(u_k) + m_k, held for one
 //! period; the fusimotor copy is w_k = sat(u_k) + f_k; the afferents sense
