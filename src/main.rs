@@ -206,7 +206,7 @@ fn progress_printer(total_hint: &str) -> (indicatif::ProgressBar, impl Fn(&Progr
         b.set_length(p.total as u64);
         b.set_position(p.done as u64);
         if let Some(line) = &p.line {
-            b.suspend(|| eprintln!("  [{}/{}]{}", p.done, p.total, line.trim_start_matches(' ')));
+            b.suspend(|| eprintln!("  [{}/{}] {}", p.done, p.total, line.trim_start()));
         } else if plain {
             let tenth = |k: usize| k * 10 / p.total.max(1);
             if tenth(p.done) != tenth(p.done - 1) || p.done == p.total {
