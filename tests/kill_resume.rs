@@ -3,6 +3,9 @@
 //! (Wall-clock fields are the only thing allowed to differ.)
 
 use std::path::{Path, PathBuf};
+
+mod same_data;
+use same_data::same_data;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
@@ -39,83 +42,6 @@ fn run_killed(cfg: &Path, out: &Path, after: Duration) {
     let _ = child.wait();
 }
 
-fn is_wall(key: &str) -> bool {
-    key.starts_with("wall")
-        || key.starts_with("heap")
-        || key == "started_utc"
-        || key == "points_computed"
-}
-
-fn without_wall(v: serde_json::Value) -> serde_json::Value {
-    match v {
-        // A fit of a wall-clock quantity is a measurement too.
-        serde_json::Value::Object(m)
-            if m.get("quantity")
-                .and_then(|q| q.as_str())
-                .is_some_and(is_wall) =>
-        {
-            serde_json::Value::Null
-        }
-        serde_json::Value::Object(m) => m
-            .into_iter()
-            .filter(|(k, _)| !is_wall(k))
-            .map(|(k, v)| (k, without_wall(v)))
-            .collect(),
-        serde_json::Value::Array(a) => a.into_iter().map(without_wall).collect(),
-        other => other,
-    }
-}
-
-fn csv_without_wall(text: &str) -> Vec<Vec<String>> {
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap_or("").split(',').collect();
-    let keep: Vec<usize> = (0..header.len()).filter(|&i| !is_wall(header[i])).collect();
-    std::iter::once(header.iter().map(|s| s.to_string()).collect::<Vec<_>>())
-        .chain(lines.map(|l| l.split(',').map(str::to_string).collect()))
-        .map(|row| keep.iter().filter_map(|&i| row.get(i).cloned()).collect())
-        .collect()
-}
-
-/// Every table and array of `a` equals `b`'s (figures and the manifest aside).
-fn same_data(a: &Path, b: &Path) {
-    let mut checked = 0;
-    for entry in std::fs::read_dir(a).unwrap().flatten() {
-        let name = entry.file_name().to_string_lossy().into_owned();
-        let (pa, pb) = (a.join(&name), b.join(&name));
-        if name == "manifest.json"
-            || is_wall(&name)
-            || !pa.is_file()
-            || name.ends_with(".png")
-            || name.ends_with(".svg")
-        {
-            continue;
-        }
-        let (ta, tb) = (
-            std::fs::read(&pa).unwrap(),
-            std::fs::read(&pb).expect(&name),
-        );
-        if name.ends_with(".json") {
-            let ja = without_wall(serde_json::from_slice(&ta).unwrap());
-            let jb = without_wall(serde_json::from_slice(&tb).unwrap());
-            assert_eq!(ja, jb, "{name} differs");
-        } else if name.ends_with(".csv") {
-            let (sa, sb) = (
-                String::from_utf8(ta).unwrap(),
-                String::from_utf8(tb).unwrap(),
-            );
-            assert_eq!(
-                csv_without_wall(&sa),
-                csv_without_wall(&sb),
-                "{name} differs"
-            );
-        } else {
-            assert_eq!(ta, tb, "{name} differs");
-        }
-        checked += 1;
-    }
-    assert!(checked >= 4, "only {checked} files compared");
-}
-
 fn kill_and_resume(name: &str, text: &str, kills_ms: &[u64]) {
     let d = scratch(name);
     let cfg = d.join("experiments").join(format!("{name}.toml"));
@@ -129,7 +55,8 @@ fn kill_and_resume(name: &str, text: &str, kills_ms: &[u64]) {
     let stored = std::fs::read_dir(resumed.join("points")).map_or(0, |r| r.count());
     eprintln!("{name}: {stored} points stored before the final rerun");
     run(&cfg, &resumed);
-    same_data(&whole, &resumed);
+    let n = same_data(&whole, &resumed);
+    assert!(n >= 4, "only {n} files compared");
     let _ = std::fs::remove_dir_all(&d);
 }
 
