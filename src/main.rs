@@ -188,7 +188,7 @@ fn main() -> ExitCode {
 
 /// Progress on stderr: a bar on a terminal, otherwise a plain line every tenth of the points
 /// and one per computed point that has something to say.
-fn progress_printer(total_hint: &str) -> (indicatif::ProgressBar, impl Fn(&Progress) + Sync) {
+fn progress_printer() -> (indicatif::ProgressBar, impl Fn(&Progress) + Sync) {
     let bar = if std::io::stderr().is_terminal() {
         let bar = indicatif::ProgressBar::new(0);
         bar.set_style(
@@ -201,7 +201,6 @@ fn progress_printer(total_hint: &str) -> (indicatif::ProgressBar, impl Fn(&Progr
     };
     let plain = bar.is_hidden();
     let b = bar.clone();
-    let _ = total_hint;
     let tick = move |p: &Progress| {
         b.set_length(p.total as u64);
         b.set_position(p.done as u64);
@@ -252,7 +251,7 @@ fn run_experiment(
             cfg.kind().name()
         ),
     }
-    let (bar, tick) = progress_printer("");
+    let (bar, tick) = progress_printer();
     let opts = RunOptions {
         threads,
         shard,

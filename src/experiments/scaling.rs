@@ -35,7 +35,7 @@ use super::run_folder::Stage;
 use super::runner::{Experiment, PointSpec};
 use super::study::{
     load_study, parse_study, peak_heap_growth, resolved, run_study, study_experiment,
-    study_identity, write_array, write_tally, Shared, Study,
+    study_identity, write_array, write_tally, Shared, Study, StudyPrep,
 };
 use super::sweep::Setup;
 use crate::analysis::fit::{fit_loglog, LogLogFit};
@@ -622,27 +622,6 @@ pub fn fit_all(cfg: &ScalingConfig, points: &[ScalingPoint]) -> Vec<ScalingFit> 
         }
     }
     fits
-}
-
-/// What every point of a study shares: the closed-loop setup, the LQG design at the study's
-/// σ, and when the run started.
-pub struct StudyPrep {
-    pub setup: Setup,
-    pub design: crate::control::lqg::LqgDesign,
-    pub started: std::time::Instant,
-}
-
-impl StudyPrep {
-    /// The setup and design of a study's shared sections.
-    pub fn new(exp: &crate::config::ExperimentConfig, sigma: f64) -> Result<Self> {
-        let setup = Setup::new(exp)?;
-        let design = setup.design(exp, sigma)?;
-        Ok(StudyPrep {
-            setup,
-            design,
-            started: std::time::Instant::now(),
-        })
-    }
 }
 
 impl Experiment for ScalingConfig {

@@ -27,10 +27,10 @@ use super::compare::ComparisonConfig;
 use super::mix_seed;
 use super::run_folder::Stage;
 use super::runner::{Experiment, PointSpec};
-use super::scaling::{StudyOutput, StudyPrep};
+use super::scaling::StudyOutput;
 use super::study::{
     load_study, parse_study, resolved, run_study, study_experiment, study_identity, write_array,
-    write_tally, Shared, Study,
+    write_tally, Shared, Study, StudyPrep,
 };
 use super::sweep::Setup;
 use crate::analysis::stats;

@@ -166,6 +166,27 @@ pub fn study_identity<C: Study + Clone + serde::Serialize>(
     Ok(v)
 }
 
+/// What every point of a study shares: the closed-loop setup, the LQG design at the study's
+/// σ, and when the run started.
+pub struct StudyPrep {
+    pub setup: super::sweep::Setup,
+    pub design: crate::control::lqg::LqgDesign,
+    pub started: std::time::Instant,
+}
+
+impl StudyPrep {
+    /// The setup and design of a study's shared sections.
+    pub fn new(exp: &crate::config::ExperimentConfig, sigma: f64) -> Result<Self> {
+        let setup = super::sweep::Setup::new(exp)?;
+        let design = setup.design(exp, sigma)?;
+        Ok(StudyPrep {
+            setup,
+            design,
+            started: std::time::Instant::now(),
+        })
+    }
+}
+
 /// Writes `data` of `shape` as `<f8` and lists it in the manifest.
 pub fn write_array(
     stage: &mut Stage,
@@ -186,12 +207,7 @@ pub fn run_study<E: super::runner::Experiment>(
 ) -> Result<E::Output> {
     let tick = |p: &super::runner::Progress| {
         if let Some(line) = &p.line {
-            progress(&format!(
-                "  [{}/{}]{}",
-                p.done,
-                p.total,
-                line.trim_start_matches(' ')
-            ));
+            progress(&format!("  [{}/{}] {}", p.done, p.total, line.trim_start()));
         }
     };
     let opts = super::runner::RunOptions {
