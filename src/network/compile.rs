@@ -16,9 +16,13 @@
 //! The bicycles need the second: their pelvic signal is almost fully predictable
 //! (sd(e)/sd(y) = 4e-4 on the BDP), so afferents coding y would have to resolve it to 1e-4.
 //!
-//! **Coordinates.** The network codes ξ = S⁻¹(x̂ − x̄), the deviation from the estimator's
-//! equilibrium x̄ scaled by S = diag(stationary sd of x̂) from the discrete Lyapunov equation of
-//! the linear closed loop, so decoder norms are resolutions relative to the signal's spread.
+//! **Coordinates.** The network codes ξ = T⁻¹(x̂ − x̄), the deviation from the estimator's
+//! equilibrium x̄. Under `metric = "stationary"` T = S = diag(stationary sd of x̂) from the
+//! discrete Lyapunov equation of the linear closed loop, so decoder norms are resolutions
+//! relative to the signal's spread. Under `metric = "sensitivity"` T = S V diag(1/w): V the
+//! eigendirections of the closed loop's sensitivity to a coding error of x̂
+//! ([`estimate_sensitivity`]), w the per-direction weights of [`Metric::Sensitivity`]; the
+//! formulas below hold with S replaced by T.
 //! Afferents code δy/s_y and motor pools δu/s_u the same way, δ meaning "about the operating
 //! point" (y₀ = C x̄, ū = −K(x̄ − c)).
 //!
@@ -28,6 +32,7 @@
 //!  afferent (per channel c, sign s = ±):  ṗ_cs = −λ_V p_cs + λ_a [s·δy_c/s_y]₊   (held input)
 //!      unit u: V = γ_a p_cs, spike: p_cs −= γ_a, p_r += s·L̃_c γ_a/λ_a
 //!  recurrent:  ṗ_r = −λ_V p_r + (Ã + λI) ξ̂ + B̃ δu_sat                           (held input)
+//!              (efference = "motor_spikes": B̃ s_u (m̂⁺ − m̂⁻) in place of B̃ δu_sat)
 //!              ξ̂̇ = −λ ξ̂
 //!      neuron i: V = Γ_iᵀ p_r, spike: p_r −= Γ_i, ξ̂ += Γ_i, p_m += W Γ_i
 //!  motor (per joint j): ṗ_j = −λ_V p_j + λ_m (m̂⁺_j − m̂⁻_j) − λ (W ξ̂)_j
@@ -73,7 +78,7 @@ use rand_distr::StandardNormal;
 use serde::Serialize;
 
 use super::latent::{LatentNetwork, Population, Propagator};
-use super::spec::{AfferentCode, NetworkSpec, Readout};
+use super::spec::{AfferentCode, Efference, Metric, NetworkSpec, Readout};
 use crate::control::lqg::LqgDesign;
 // Re-exported: callers and tests name them through this module too.
 pub use crate::control::linalg::{discrete_lyapunov, real_logm};
@@ -166,12 +171,8 @@ pub fn closed_loop_covariance(design: &LqgDesign) -> Result<DMatrix<f64>> {
     let n = design.a_dt.nrows();
     let m = design.b_dt.ncols();
     let p = design.c.nrows();
-    let (a, b, c, l, k) = (&design.a_dt, &design.b_dt, &design.c, &design.l, &design.k);
-    let mut acl = DMatrix::zeros(2 * n, 2 * n);
-    acl.view_mut((0, 0), (n, n)).copy_from(a);
-    acl.view_mut((0, n), (n, n)).copy_from(&(-(b * k)));
-    acl.view_mut((n, 0), (n, n)).copy_from(&(l * c));
-    acl.view_mut((n, n), (n, n)).copy_from(&(a - b * k - l * c));
+    let (b, l) = (&design.b_dt, &design.l);
+    let acl = closed_loop_matrix(design);
     let mut g = DMatrix::zeros(2 * n, 2 * m + p);
     g.view_mut((0, 0), (n, m)).copy_from(b);
     let lb = l * &design.b_lo;
@@ -180,6 +181,83 @@ pub fn closed_loop_covariance(design: &LqgDesign) -> Result<DMatrix<f64>> {
     g.view_mut((n, 2 * m), (n, p)).copy_from(l);
     let w = noise_covariance(design);
     discrete_lyapunov(&acl, &(&g * w * g.transpose()))
+}
+
+/// A_cl = [[A, −BK], [LC, A − BK − LC]]: one period of the linear closed loop [x; x̂].
+fn closed_loop_matrix(design: &LqgDesign) -> DMatrix<f64> {
+    let n = design.a_dt.nrows();
+    let (a, b, c, l, k) = (&design.a_dt, &design.b_dt, &design.c, &design.l, &design.k);
+    let mut acl = DMatrix::zeros(2 * n, 2 * n);
+    acl.view_mut((0, 0), (n, n)).copy_from(a);
+    acl.view_mut((0, n), (n, n)).copy_from(&(-(b * k)));
+    acl.view_mut((n, 0), (n, n)).copy_from(&(l * c));
+    acl.view_mut((n, n), (n, n)).copy_from(&(a - b * k - l * c));
+    acl
+}
+
+/// Sensitivity of the closed loop to a coding error of the estimate, in stationary units:
+/// M such that an error x̂ += S ε injected at one sample (and seen by both the command and the
+/// predictor) adds εᵀMε to the expected LQR cost Σ_k x_kᵀQx_k + u_kᵀRu_k that follows.
+/// M = G_eᵀ O G_e with G_e = [−BKS; (A − BK − LC)S] and O = A_clᵀ O A_cl + diag(Q, KᵀRK).
+pub fn estimate_sensitivity(design: &LqgDesign, x_scale: &[f64]) -> Result<DMatrix<f64>> {
+    let n = design.a_dt.nrows();
+    let (a, b, c, l, k) = (&design.a_dt, &design.b_dt, &design.c, &design.l, &design.k);
+    let s = DMatrix::from_diagonal(&DVector::from_column_slice(x_scale));
+    let mut ge = DMatrix::zeros(2 * n, n);
+    ge.view_mut((0, 0), (n, n)).copy_from(&(-(b * k) * &s));
+    ge.view_mut((n, 0), (n, n))
+        .copy_from(&((a - b * k - l * c) * &s));
+    let mut cost = DMatrix::zeros(2 * n, 2 * n);
+    cost.view_mut((0, 0), (n, n)).copy_from(&design.q);
+    cost.view_mut((n, n), (n, n))
+        .copy_from(&(k.transpose() * &design.r * k));
+    let o = discrete_lyapunov(&closed_loop_matrix(design).transpose(), &cost)?;
+    let m = ge.transpose() * o * &ge;
+    let m = (&m + m.transpose()) * 0.5;
+    crate::control::check_finite("estimate sensitivity M", &m)?;
+    Ok(m)
+}
+
+/// The recurrent layer's coordinates ξ = T⁻¹(x̂ − x̄): (T, T⁻¹).
+fn coordinates(
+    spec: &NetworkSpec,
+    design: &LqgDesign,
+    x_scale: &[f64],
+    cov_xh: &DMatrix<f64>,
+) -> Result<(DMatrix<f64>, DMatrix<f64>)> {
+    let n = x_scale.len();
+    let s = DMatrix::from_diagonal(&DVector::from_column_slice(x_scale));
+    let s_inv = DMatrix::from_diagonal(&DVector::from_iterator(n, x_scale.iter().map(|v| 1.0 / v)));
+    if spec.metric == Metric::Stationary {
+        return Ok((s, s_inv));
+    }
+    let eig = estimate_sensitivity(design, x_scale)?.symmetric_eigen();
+    let p_xi = &s_inv * cov_xh * &s_inv;
+    // Along eigendirection v_i (sensitivity m_i, spread s_i) the resolution r_i ∝ (s_i/m_i)^⅓
+    // minimises Σ m_i r_i² at fixed Σ s_i/r_i; w_i = r_finest/r_i, floored by the cap.
+    let mut w: Vec<f64> = (0..n)
+        .map(|i| {
+            let v = eig.eigenvectors.column(i);
+            let spread = (v.transpose() * &p_xi * v)[(0, 0)].max(0.0).sqrt();
+            (eig.eigenvalues[i].max(0.0) / spread.max(f64::MIN_POSITIVE)).cbrt()
+        })
+        .collect();
+    let w_max = w.iter().cloned().fold(0.0, f64::max);
+    if !(w_max.is_finite() && w_max > 0.0) {
+        return Err(SpindleError::invalid(
+            "metric",
+            "sensitivity",
+            "the closed loop's sensitivity to the estimate is zero or not finite",
+        ));
+    }
+    let floor = spec.recurrent.resolution / spec.recurrent.resolution_cap;
+    for wi in w.iter_mut() {
+        *wi = (*wi / w_max).max(floor);
+    }
+    let v = &eig.eigenvectors;
+    let t = &s * v * DMatrix::from_diagonal(&DVector::from_iterator(n, w.iter().map(|x| 1.0 / x)));
+    let t_inv = DMatrix::from_diagonal(&DVector::from_column_slice(&w)) * v.transpose() * &s_inv;
+    Ok((t, t_inv))
 }
 
 /// Covariance of [m; f; s].
@@ -303,7 +381,9 @@ pub struct CompiledController {
     pub b_norm: DMatrix<f64>,
     pub l_norm: DMatrix<f64>,
     pub w_norm: DMatrix<f64>,
-    /// Physical readout pieces: S (diag), K, target c; C for the innovation code.
+    /// The recurrent layer's coordinates: x̂ = x̄ + T ξ̂ (T = S under the stationary metric).
+    pub coords: DMatrix<f64>,
+    /// Physical readout pieces: K, target c; C for the innovation code.
     k: DMatrix<f64>,
     c: DMatrix<f64>,
     target: DVector<f64>,
@@ -327,9 +407,7 @@ impl CompiledController {
         let predicted = match self.spec.afferent_code {
             AfferentCode::Signal => DVector::zeros(lay.p),
             AfferentCode::Innovation => {
-                let xi = self.xi_hat(z);
-                let dx =
-                    DVector::from_iterator(lay.n, (0..lay.n).map(|i| self.norm.x_scale[i] * xi[i]));
+                let dx = &self.coords * self.xi_hat(z);
                 &self.c * dx
             }
         };
@@ -338,9 +416,12 @@ impl CompiledController {
             b[lay.aff_p + 2 * c] = la * dy.max(0.0);
             b[lay.aff_p + 2 * c + 1] = la * (-dy).max(0.0);
         }
-        let du = DVector::from_iterator(lay.m, (0..lay.m).map(|j| u_sat[j] - self.norm.u_bar[j]));
-        let drive = &self.b_norm * du;
-        b.rows_mut(lay.rec_p, lay.n).copy_from(&drive);
+        if self.spec.efference == Efference::Sampled {
+            let du =
+                DVector::from_iterator(lay.m, (0..lay.m).map(|j| u_sat[j] - self.norm.u_bar[j]));
+            let drive = &self.b_norm * du;
+            b.rows_mut(lay.rec_p, lay.n).copy_from(&drive);
+        }
         Ok(b)
     }
 
@@ -351,11 +432,7 @@ impl CompiledController {
 
     /// Decoded estimate in physical units, x̂ = x̄ + S ξ̂.
     pub fn estimate(&self, z: &DVector<f64>) -> DVector<f64> {
-        let xi = self.xi_hat(z);
-        DVector::from_iterator(
-            self.layout.n,
-            (0..self.layout.n).map(|i| self.norm.x_bar[i] + self.norm.x_scale[i] * xi[i]),
-        )
+        DVector::from_column_slice(&self.norm.x_bar) + &self.coords * self.xi_hat(z)
     }
 
     /// Torque command u (N m, before saturation) from the configured readout.
@@ -443,8 +520,7 @@ pub fn compile_controller(
             ));
         }
     }
-    let s = DMatrix::from_diagonal(&DVector::from_column_slice(&x_scale));
-    let s_inv = DMatrix::from_diagonal(&DVector::from_iterator(n, x_scale.iter().map(|v| 1.0 / v)));
+    let (s, s_inv) = coordinates(spec, design, &x_scale, &cov_xh)?;
     let a_norm = &s_inv * &pred.a_c * &s;
     let b_norm = &s_inv * &pred.b_c;
     let l_norm = &s_inv * &pred.l_c * DMatrix::from_diagonal(&DVector::from_column_slice(&y_scale));
@@ -502,6 +578,14 @@ pub fn compile_controller(
         f[(lay.mot_hat + 2 * j + 1, lay.mot_hat + 2 * j + 1)] = -lm;
         for i in 0..n {
             f[(pj, lay.rec_hat + i)] = -lam * w_norm[(j, i)];
+        }
+        if spec.efference == Efference::MotorSpikes {
+            // B̃ δu with δu_j = s_u (m̂⁺_j − m̂⁻_j), the pools' decoded command.
+            for i in 0..n {
+                let g = b_norm[(i, j)] * u_scale[j];
+                f[(lay.rec_p + i, lay.mot_hat + 2 * j)] += g;
+                f[(lay.rec_p + i, lay.mot_hat + 2 * j + 1)] -= g;
+            }
         }
     }
 
@@ -611,6 +695,7 @@ pub fn compile_controller(
         b_norm,
         l_norm,
         w_norm,
+        coords: s,
         k: design.k.clone(),
         c: design.c.clone(),
         target: target.clone(),

@@ -10,13 +10,18 @@
 //! scaling = "fixed"         # ‖Γ_i‖ = resolution in every layer, or "inverse_n":
 //!                           # ‖Γ_i‖ = resolution / (layer size, per sign for pools)
 //! afferent_code = "signal"  # or "innovation": afferents code y − C x̂ (see AfferentCode)
+//! metric = "stationary"     # or "sensitivity": recurrent coordinates weighted by what the
+//!                           # closed loop is sensitive to (see Metric)
+//! efference = "sampled"     # or "motor_spikes": the efference copy read from the motor pools
 //!
 //! [simulation]
 //! mode = "event"            # or "clocked" (then dt_s is required)
 //!
 //! [recurrent]
 //! neurons = 200
-//! resolution = 0.1          # ‖Γ_i‖ in units of the stationary spread of x̂
+//! resolution = 0.1          # ‖Γ_i‖ in units of the stationary spread of x̂ (with
+//!                           # metric = "sensitivity": along the most sensitive direction)
+//! resolution_cap = 0.1      # sensitivity metric only: the coarsest resolution allowed
 //! lambda_per_s = 5.0        # readout decay λ
 //! lambda_v_per_s = 1.0      # voltage leak λ_V
 //! mu = 0.0                  # costs relative to the decoder: μ = mu·‖Γ_i‖², ν = nu·‖Γ_i‖²
@@ -41,6 +46,10 @@
 use crate::error::{Result, SpindleError};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
+
+/// Coarsest recurrent resolution under the sensitivity metric unless the spec says: the
+/// default network's, which costs the CIP 1.4× in lean sd.
+pub const DEFAULT_RESOLUTION_CAP: f64 = 0.1;
 
 /// The spec format this build reads.
 pub const NETWORK_SPEC_VERSION: u32 = 1;
@@ -89,6 +98,37 @@ pub enum AfferentCode {
     Innovation,
 }
 
+/// The coordinates the recurrent layer codes (its decoders are random directions of equal
+/// norm in them, so the coding error is isotropic there).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Metric {
+    /// ξ = S⁻¹(x̂ − x̄), S = diag(stationary sd of x̂): every state resolved to the same
+    /// fraction of its own spread.
+    #[default]
+    Stationary,
+    /// Weighted by the closed loop's sensitivity: a coding error ε of x̂ injected each period
+    /// raises the LQR cost by εᵀMε (M from the closed loop's observability Gramian). Along
+    /// M's eigendirection i (spread s_i) the resolution is ∝ (s_i/m_i)^{1/3}, the allocation
+    /// that minimises the added cost for a given number of spikes (∝ Σ s_i/r_i); `resolution`
+    /// is the finest, `resolution_cap` the coarsest. On the bicycles M is dominated by one
+    /// direction, the sensed combination C x̂: an error there reads as a false innovation.
+    Sensitivity,
+}
+
+/// Where the recurrent layer's efference copy of the command comes from.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Efference {
+    /// B̃·(sat(u_k) − ū), the command the plant received, held over the period (an analog
+    /// path: it carries the saturation, which the motor spikes do not know).
+    #[default]
+    Sampled,
+    /// B̃·s_u·(m̂⁺ − m̂⁻): the motor pools' own decoded spikes, continuously (all-spiking path;
+    /// misses saturation and the within-period change of the pools' output).
+    MotorSpikes,
+}
+
 /// Event-driven or clocked simulation.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub enum SimMode {
@@ -103,6 +143,8 @@ pub enum SimMode {
 pub struct RecurrentSpec {
     pub neurons: usize,
     pub resolution: f64,
+    /// Coarsest resolution under [`Metric::Sensitivity`] (unused otherwise).
+    pub resolution_cap: f64,
     pub lambda_per_s: f64,
     pub lambda_v_per_s: f64,
     pub mu: f64,
@@ -133,6 +175,8 @@ pub struct NetworkSpec {
     pub readout: Readout,
     pub scaling: Scaling,
     pub afferent_code: AfferentCode,
+    pub metric: Metric,
+    pub efference: Efference,
     pub mode: SimMode,
     pub recurrent: RecurrentSpec,
     pub afferent: PoolSpec,
@@ -152,6 +196,10 @@ struct SpecFile {
     scaling: Scaling,
     #[serde(default)]
     afferent_code: AfferentCode,
+    #[serde(default)]
+    metric: Metric,
+    #[serde(default)]
+    efference: Efference,
     simulation: SimulationSection,
     recurrent: RecurrentSection,
     afferent: PoolSection,
@@ -182,6 +230,8 @@ struct SimulationSection {
 struct RecurrentSection {
     neurons: i64,
     resolution: f64,
+    #[serde(default)]
+    resolution_cap: Option<f64>,
     lambda_per_s: f64,
     lambda_v_per_s: f64,
     #[serde(default)]
@@ -338,16 +388,26 @@ impl NetworkSpec {
                 }
             }
         };
+        if let (Some(cap), Metric::Stationary) = (r.resolution_cap, f.metric) {
+            return Err(SpindleError::invalid(
+                "recurrent.resolution_cap",
+                cap,
+                "only metric = \"sensitivity\" has a coarsest resolution",
+            ));
+        }
         let spec = NetworkSpec {
             name: f.name,
             seed: f.seed,
             readout: f.readout,
             scaling: f.scaling,
             afferent_code: f.afferent_code,
+            metric: f.metric,
+            efference: f.efference,
             mode,
             recurrent: RecurrentSpec {
                 neurons,
                 resolution: r.resolution,
+                resolution_cap: r.resolution_cap.unwrap_or(DEFAULT_RESOLUTION_CAP),
                 lambda_per_s: r.lambda_per_s,
                 lambda_v_per_s: r.lambda_v_per_s,
                 mu: r.mu,
@@ -397,6 +457,24 @@ impl NetworkSpec {
             ));
         }
         positive("recurrent.resolution", r.resolution)?;
+        positive("recurrent.resolution_cap", r.resolution_cap)?;
+        if self.metric == Metric::Sensitivity && r.resolution_cap < r.resolution {
+            return Err(SpindleError::invalid(
+                "recurrent.resolution_cap",
+                r.resolution_cap,
+                format!(
+                    "the coarsest resolution must be ≥ recurrent.resolution ({})",
+                    r.resolution
+                ),
+            ));
+        }
+        if self.efference == Efference::MotorSpikes && self.readout == Readout::Linear {
+            return Err(SpindleError::invalid(
+                "efference",
+                "motor_spikes",
+                "needs readout = \"motor_pools\" (the linear readout has no motor spikes)",
+            ));
+        }
         positive("recurrent.lambda_per_s", r.lambda_per_s)?;
         positive("recurrent.lambda_v_per_s", r.lambda_v_per_s)?;
         non_negative("recurrent.mu", r.mu)?;

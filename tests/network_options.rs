@@ -1,0 +1,127 @@
+//! The recurrent metric and the efference copy options of a network spec: where the
+//! bicycles' closed loop is sensitive to the estimate, what the sensitivity metric compiles,
+//! and the all-spiking efference copy.
+
+use nalgebra::DVector;
+use spindle::network::compile::{closed_loop_covariance, estimate_sensitivity};
+use spindle::network::spec::{Efference, Metric, NetworkSpec};
+use spindle::Problem;
+
+fn stationary_sd(design: &spindle::control::lqg::LqgDesign) -> Vec<f64> {
+    let n = design.a_dt.nrows();
+    let cov = closed_loop_covariance(design).unwrap();
+    (0..n).map(|i| cov[(n + i, n + i)].sqrt()).collect()
+}
+
+#[test]
+fn on_both_bicycles_the_closed_loop_is_sensitive_to_the_estimate_almost_only_along_c_x_hat() {
+    // Why a coding error of x̂ costs the bicycles ~6400x more than the CIP: it reads as a false
+    // innovation. The most sensitive direction is S Cᵀ, thousands of times above the next.
+    for plant in ["bdp", "sdp"] {
+        let problem = Problem::new(plant).unwrap().sigma(1e-7).build().unwrap();
+        let design = problem.design();
+        let s = stationary_sd(design);
+        let eig = estimate_sensitivity(design, &s).unwrap().symmetric_eigen();
+        let mut order: Vec<usize> = (0..s.len()).collect();
+        order.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
+        let (top, next) = (eig.eigenvalues[order[0]], eig.eigenvalues[order[1]]);
+        assert!(
+            top / next > 300.0,
+            "{plant}: top/next sensitivity {:.0}",
+            top / next
+        );
+        let cs = DVector::from_iterator(s.len(), (0..s.len()).map(|i| design.c[(0, i)] * s[i]));
+        let cos = (eig.eigenvectors.column(order[0]).dot(&cs) / cs.norm()).abs();
+        assert!(cos > 0.99, "{plant}: cos(top direction, S Cᵀ) = {cos}");
+    }
+}
+
+#[test]
+fn the_sensitivity_metric_codes_the_most_sensitive_direction_finest_and_caps_the_others() {
+    let problem = Problem::bdp().unwrap().sigma(1e-7).build().unwrap();
+    let design = problem.design();
+    let mut spec = NetworkSpec::shipped("bicycle").unwrap();
+    let stationary = problem.compile(&spec).unwrap();
+    let s = stationary.norm.x_scale.clone();
+    let n = s.len();
+    // Stationary: T = S exactly.
+    for i in 0..n {
+        for j in 0..n {
+            let want = if i == j { s[i] } else { 0.0 };
+            assert_eq!(stationary.coords[(i, j)], want);
+        }
+    }
+    spec.metric = Metric::Sensitivity;
+    spec.recurrent.resolution = 2e-3;
+    spec.recurrent.resolution_cap = 0.05;
+    let net = problem.compile(&spec).unwrap();
+    let t_inv = net.coords.clone().try_inverse().unwrap();
+    let eig = estimate_sensitivity(design, &s).unwrap().symmetric_eigen();
+    let top = eig.eigenvalues.imax();
+    for i in 0..n {
+        // Resolution along eigendirection i, in stationary sd: the decoder norm over the
+        // length of that unit direction in the network's coordinates.
+        let v = eig.eigenvectors.column(i);
+        let sv = DVector::from_iterator(n, (0..n).map(|k| s[k] * v[k]));
+        let r = 2e-3 / (&t_inv * sv).norm();
+        if i == top {
+            assert!((r / 2e-3 - 1.0).abs() < 1e-9, "finest direction at {r}");
+        } else {
+            assert!(
+                (2e-3 * (1.0 - 1e-9)..=0.05 * (1.0 + 1e-9)).contains(&r),
+                "{i}: {r}"
+            );
+        }
+    }
+    // Same estimate decoded from the same ξ̂ whatever the metric's internals: x̂ = x̄ + T ξ̂.
+    let mut z = DVector::zeros(net.layout.dim);
+    for i in 0..n {
+        z[net.layout.rec_hat + i] = 0.1 * (i as f64 + 1.0);
+    }
+    let want = DVector::from_column_slice(&net.norm.x_bar) + &net.coords * net.xi_hat(&z);
+    assert!((net.estimate(&z) - want).norm() < 1e-12);
+}
+
+#[test]
+fn the_efference_copy_from_motor_spikes_balances_the_cip_like_the_sampled_one() {
+    let problem = Problem::cip()
+        .unwrap()
+        .sigma(1e-2)
+        .warmup_s(1.0)
+        .duration_s(8.0)
+        .store_spikes(false)
+        .build()
+        .unwrap();
+    let mut spec = NetworkSpec::shipped("default").unwrap();
+    let sampled = problem.run_spiking(&spec).unwrap();
+    spec.efference = Efference::MotorSpikes;
+    let spikes = problem.run_spiking(&spec).unwrap();
+    assert!(!sampled.outcome.fell && !spikes.outcome.fell);
+    let ratio = spikes.rmsd_deg() / sampled.rmsd_deg();
+    assert!(
+        (0.8..1.25).contains(&ratio),
+        "RMSD motor-spike / sampled efference {ratio}"
+    );
+}
+
+#[test]
+fn options_that_do_not_apply_are_errors_naming_the_field() {
+    let base = NetworkSpec::shipped("default").unwrap();
+    let text = std::fs::read_to_string("networks/default.toml").unwrap();
+    let capped = text.replace(
+        "resolution = 0.1 ",
+        "resolution = 0.1\nresolution_cap = 0.2 ",
+    );
+    let err = NetworkSpec::parse(&capped, "t").unwrap_err().to_string();
+    assert!(err.contains("recurrent.resolution_cap"), "{err}");
+    let mut spec = base.clone();
+    spec.metric = Metric::Sensitivity;
+    spec.recurrent.resolution_cap = 0.01;
+    let err = spec.validate().unwrap_err().to_string();
+    assert!(err.contains("recurrent.resolution_cap"), "{err}");
+    let mut spec = base;
+    spec.efference = Efference::MotorSpikes;
+    spec.readout = spindle::network::spec::Readout::Linear;
+    let err = spec.validate().unwrap_err().to_string();
+    assert!(err.contains("efference"), "{err}");
+}
