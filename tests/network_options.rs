@@ -125,3 +125,90 @@ fn options_that_do_not_apply_are_errors_naming_the_field() {
     let err = spec.validate().unwrap_err().to_string();
     assert!(err.contains("efference"), "{err}");
 }
+
+/// Lower-body lean sd of the linear discrete closed loop on the BDP when the estimator reads
+/// y through `code` (identity: the rate reference). Noise as the design's: motor m, fusimotor
+/// f (correlated per joint) and sensory s, y = C x + B_lo(m − f) + s.
+fn lean_sd_with_afferent_code(code: &mut dyn FnMut(f64) -> f64, steps: usize) -> f64 {
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, StandardNormal};
+    let problem = Problem::bdp().unwrap().sigma(1.0).build().unwrap();
+    let d = problem.design();
+    let (n, m) = (d.a_dt.nrows(), d.b_dt.ncols());
+    let nz = &d.noise;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let mut g = || -> f64 { StandardNormal.sample(&mut rng) };
+    let (mut x, mut xh) = (DVector::zeros(n), DVector::<f64>::zeros(n));
+    let (mut sum2, mut count) = (0.0, 0);
+    for k in 0..steps {
+        let mut mot = DVector::zeros(m);
+        let mut fus = DVector::zeros(m);
+        for j in 0..m {
+            // (m, f) with variances var_m, var_f and covariance cov_mf.
+            let (a, b) = (g(), g());
+            mot[j] = nz.var_m.sqrt() * a;
+            let rho = nz.cov_mf / (nz.var_m * nz.var_f).sqrt();
+            fus[j] = nz.var_f.sqrt() * (rho * a + (1.0 - rho * rho).max(0.0).sqrt() * b);
+        }
+        let y = (&d.c * &x)[0] + (&d.b_lo * (&mot - &fus))[0] + nz.var_s.sqrt() * g();
+        let u = -(&d.k * &xh);
+        let innovation = code(y) - (&d.c * &xh)[0];
+        xh = &d.a_dt * &xh + &d.b_dt * &u + &d.l.column(0) * innovation;
+        x = &d.a_dt * &x + &d.b_dt * (&u + &mot);
+        if k >= 2000 {
+            sum2 += x[1] * x[1];
+            count += 1;
+        }
+    }
+    (sum2 / count as f64).sqrt()
+}
+
+#[test]
+fn the_afferent_count_code_is_noise_shaped_so_a_coarse_quantum_costs_the_bicycle_little() {
+    // The afferents' spikes reach the estimator as quanta q of ∫y dt with the residual carried
+    // over (compile docs): the error is a bounded integral, not white. On the BDP's linear
+    // loop a quantum of 3 % of s_y·dt (≈ 2.6 k afferent spikes/s in all) costs ~1 % of lean sd,
+    // where a white error of the same per-period size would multiply it by tens.
+    let steps = 30_000;
+    let dt = 0.01;
+    let base = lean_sd_with_afferent_code(&mut |y| y, steps);
+    let problem = Problem::bdp().unwrap().sigma(1.0).build().unwrap();
+    let s_y = problem
+        .compile(&NetworkSpec::shipped("default").unwrap())
+        .unwrap()
+        .norm
+        .y_scale[0];
+    let q = 0.03 * s_y * dt;
+    let mut acc = 0.0;
+    let shaped = lean_sd_with_afferent_code(
+        &mut |y| {
+            acc += y * dt;
+            let quanta = (acc / q).round();
+            acc -= quanta * q;
+            quanta * q / dt
+        },
+        steps,
+    );
+    // White error with the sd of the shaped per-period error, (q/dt)·√(2/12).
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, StandardNormal};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+    let sd = q / dt * (2.0f64 / 12.0).sqrt();
+    let white = lean_sd_with_afferent_code(
+        &mut |y| {
+            let e: f64 = StandardNormal.sample(&mut rng);
+            y + sd * e
+        },
+        steps,
+    );
+    assert!(
+        shaped / base < 1.05,
+        "noise-shaped quantum: lean sd × {}",
+        shaped / base
+    );
+    assert!(
+        white / base > 10.0,
+        "white error of the same size: lean sd × {}",
+        white / base
+    );
+}
