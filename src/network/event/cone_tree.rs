@@ -13,6 +13,7 @@
 //! Node bounds are upper bounds to rounding (allowances of 1e-12 relative and the span's
 //! residual): they only prune, so every query returns what a scan over all neurons returns.
 
+use std::cell::Cell;
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 
@@ -69,13 +70,20 @@ struct ReadoutTree {
     tol: f64,
     lambda: f64,
     t_base: f64,
+    /// (bits of t, e^{−λ(t − t_base)}) of the last query: the stepper asks at one time
+    /// several times in a row, and the same inputs give the same number.
+    decay_at: Cell<(u64, f64)>,
     nodes: Vec<Node>,
     /// Cone axes, d_p numbers per node.
     centers: Vec<f64>,
     ids: Vec<u32>,
     /// Unit directions in full coordinates, d per position.
     dirs: Vec<f64>,
+    /// θ of each position while its neuron may fire, +∞ while it may not (refractory or
+    /// silenced): leaves and node bounds then dismiss it without asking the caller.
     theta: Vec<f64>,
+    /// θ of each position, whatever the neuron's state.
+    theta_fixed: Vec<f64>,
     coef: Vec<f64>,
     trace: Vec<f64>,
     leaf_of: Vec<u32>,
@@ -112,8 +120,8 @@ pub(super) struct Forest {
     far: Projected,
     /// Max-heap of (root bits, neuron) kept by [`Forest::first_roots`].
     kept: BinaryHeap<(u64, u32)>,
-    /// Min-heap of (lower bound bits, node or neuron code) of [`Forest::first_roots`].
-    frontier: BinaryHeap<Reverse<(u64, u32)>>,
+    /// Min-heap of [`heap_key`]s (lower bound, node or neuron code) of [`Forest::first_roots`].
+    frontier: BinaryHeap<Reverse<u64>>,
 }
 
 /// Orthonormal basis of the span of the unit directions `ids` (rows of `unit`, d each), as
@@ -245,11 +253,13 @@ impl Forest {
                 tol: 1e-12 + 2.0 * (resid + (1.0 - shortest).max(0.0)),
                 lambda: pop.lambda_rho_per_s,
                 t_base: 0.0,
+                decay_at: Cell::new((f64::NAN.to_bits(), 0.0)),
                 nodes: Vec::new(),
                 centers: Vec::new(),
                 ids: Vec::new(),
                 dirs: Vec::new(),
                 theta: Vec::new(),
+                theta_fixed: Vec::new(),
                 coef: Vec::new(),
                 trace: vec![0.0; ids.len()],
                 leaf_of: vec![0; ids.len()],
@@ -264,7 +274,8 @@ impl Forest {
                 .iter()
                 .flat_map(|&i| unit[i as usize * d..(i as usize + 1) * d].to_vec())
                 .collect();
-            t.theta = ids.iter().map(|&i| th[i as usize]).collect();
+            t.theta_fixed = ids.iter().map(|&i| th[i as usize]).collect();
+            t.theta = t.theta_fixed.clone();
             t.coef = ids
                 .iter()
                 .map(|&i| pop.kappa / net.readout_norms()[i as usize])
@@ -280,6 +291,7 @@ impl Forest {
                 place[i as usize] = (trees.len() as u32, pos as u32);
             }
             t.ids = ids;
+            t.refresh_all();
             trees.push(t);
         }
         Forest {
@@ -293,23 +305,45 @@ impl Forest {
         }
     }
 
-    /// Records neuron i's new trace value ρ_i(t) right after its spike at t.
-    pub(super) fn on_spike(&mut self, i: usize, rho: f64, t: f64) {
+    /// Records neuron i's new trace value ρ_i(t) right after its spike at t, and whether it
+    /// may fire again at t (`eligible`: false while refractory).
+    pub(super) fn on_spike(&mut self, i: usize, rho: f64, t: f64, eligible: bool) {
         let (ti, pos) = self.place[i];
         let tree = &mut self.trees[ti as usize];
-        if tree.coef[pos as usize] == 0.0 {
+        let pos = pos as usize;
+        let live = tree.set_live(pos, eligible);
+        if tree.coef[pos] == 0.0 {
+            if live {
+                tree.refresh_up(pos);
+            }
             return;
         }
         // Keep e^{λ(t − t_base)} far from overflow by moving the base now and then.
         if tree.lambda * (t - tree.t_base) > 200.0 {
             tree.rebase(t);
         }
-        tree.trace[pos as usize] =
-            tree.coef[pos as usize] * rho * (tree.lambda * (t - tree.t_base)).exp();
-        let mut k = tree.leaf_of[pos as usize];
-        while k != NONE {
-            tree.refresh(k as usize);
-            k = tree.nodes[k as usize].parent;
+        tree.trace[pos] = tree.coef[pos] * rho * (tree.lambda * (t - tree.t_base)).exp();
+        tree.refresh_up(pos);
+    }
+
+    /// Neuron i may (or may not) fire from now on: a refractory period ended, or its
+    /// silencing changed. Every query assumes these flags match the stepper's eligibility at
+    /// the query's time (a neuron flagged out is pruned unseen).
+    pub(super) fn set_eligible(&mut self, i: usize, eligible: bool) {
+        let (ti, pos) = self.place[i];
+        let tree = &mut self.trees[ti as usize];
+        if tree.set_live(pos as usize, eligible) {
+            tree.refresh_up(pos as usize);
+        }
+    }
+
+    /// Every neuron's flag at once (a new silencing mask).
+    pub(super) fn set_all_eligible(&mut self, eligible: impl Fn(usize) -> bool) {
+        for tree in self.trees.iter_mut() {
+            for pos in 0..tree.ids.len() {
+                tree.set_live(pos, eligible(tree.ids[pos] as usize));
+            }
+            tree.refresh_all();
         }
     }
 
@@ -342,7 +376,7 @@ impl Forest {
         for tree in trees.iter() {
             let limit = limits[tree.population];
             let (mut n_near, mut n_far) = (0usize, 0usize);
-            let decay = (-tree.lambda * (t_rho - tree.t_base)).exp();
+            let decay = tree.decay(t_rho);
             near.fill(tree, z_read, zn);
             far.fill(tree, z_read_far, zfn);
             stack.clear();
@@ -394,7 +428,7 @@ impl Forest {
             trees, stack, near, ..
         } = self;
         for tree in trees.iter() {
-            let decay = (-tree.lambda * (q.t_rho - tree.t_base)).exp();
+            let decay = tree.decay(q.t_rho);
             // Upper bound of norm × m over the population, given an upper bound of m.
             let (w_lo, w_hi) = if q.by_excess {
                 tree.norm_range
@@ -404,7 +438,11 @@ impl Forest {
             let weigh = |m: f64| if m >= 0.0 { w_hi * m } else { w_lo * m };
             near.fill(tree, z_read, znorm);
             stack.clear();
-            stack.push((0, weigh(tree.node_bound(0, near, decay))));
+            let root = weigh(tree.node_bound(0, near, decay));
+            // −∞: nobody in the population may fire.
+            if root > f64::NEG_INFINITY {
+                stack.push((0, root));
+            }
             // A node's bound is computed once, when it is pushed, and compared with the best
             // value known when it is popped.
             while let Some((k, bound)) = stack.pop() {
@@ -418,8 +456,10 @@ impl Forest {
                 if nd.left == NONE {
                     for pos in nd.lo as usize..nd.hi as usize {
                         // The leaf score equals the exact margin up to rounding; the
-                        // 1e-12 keeps rounding from skipping the true maximum.
-                        if weigh(tree.leaf_score(pos, z_read, decay) + 1e-12 * znorm) < best {
+                        // 1e-12 keeps rounding from skipping the true maximum. A neuron that
+                        // may not fire scores −∞ and is skipped even before any best.
+                        let score = tree.leaf_score(pos, z_read, decay);
+                        if score == f64::NEG_INFINITY || weigh(score + 1e-12 * znorm) < best {
                             continue;
                         }
                         stats.voltage_evals += 1;
@@ -440,10 +480,11 @@ impl Forest {
                     } else {
                         ((r, br), (l, bl))
                     };
-                    if second.1 >= best {
+                    // −∞ bounds (nobody in the node may fire) are never pushed.
+                    if second.1 >= best && second.1 > f64::NEG_INFINITY {
                         stack.push(second);
                     }
-                    if first.1 >= best {
+                    if first.1 >= best && first.1 > f64::NEG_INFINITY {
                         stack.push(first);
                     }
                 }
@@ -451,6 +492,19 @@ impl Forest {
         }
         best
     }
+}
+
+/// A lower bound lb ≥ 0 (or −0, or +∞) rounded down to f32, in the high half, above `code`:
+/// keys order as the bounds do (f32 bits of non-negative numbers order as the numbers).
+#[inline]
+fn heap_key(lb: f64, code: u32) -> u64 {
+    let lb = lb + 0.0;
+    let mut f = lb as f32;
+    if f as f64 > lb {
+        // Rounded up: one step down (f > lb ≥ 0, so f > 0).
+        f = f32::from_bits(f.to_bits() - 1);
+    }
+    ((f.to_bits() as u64) << 32) | code as u64
 }
 
 /// Bits of a root (≥ 0 or −0) that order as the numbers do: −0 becomes +0.
@@ -497,7 +551,7 @@ impl Forest {
         } = self;
         for tree in trees.iter() {
             let keep = q.limits[tree.population] + 1;
-            let decay = (-tree.lambda * (q.t_rho - tree.t_base)).exp();
+            let decay = tree.decay(q.t_rho);
             near.fill(tree, z_read, norms.0);
             far.fill(tree, v_read, norms.1);
             kept.clear();
@@ -511,18 +565,21 @@ impl Forest {
             };
             // Best first over nodes and single neurons alike (a neuron's code has the top
             // bit set), so exact roots are computed in the order of their lower bounds and
-            // the search stops at the first bound that cannot beat the kept ones.
+            // the search stops at the first bound that cannot beat the kept ones. Keys pack
+            // the bound, rounded down to f32, above the code: one integer comparison per heap
+            // step, and a smaller lower bound is still a lower bound.
             const ENTRY: u32 = 1 << 31;
             frontier.clear();
-            frontier.push(Reverse((
-                order_bits(tree.node_root(0, near, far, decay, &q)),
+            frontier.push(Reverse(heap_key(
+                tree.node_root(0, near, far, decay, &q),
                 0,
             )));
-            while let Some(Reverse((lb_bits, code))) = frontier.pop() {
+            while let Some(Reverse(key)) = frontier.pop() {
                 let c = cut(kept);
-                if f64::from_bits(lb_bits) >= c {
+                if f32::from_bits((key >> 32) as u32) as f64 >= c {
                     break;
                 }
+                let code = key as u32;
                 if code & ENTRY != 0 {
                     let pos = (code & !ENTRY) as usize;
                     stats.voltage_evals += 1;
@@ -543,14 +600,14 @@ impl Forest {
                     for pos in nd.lo..nd.hi {
                         let lb = tree.leaf_root(pos as usize, z_read, v_read, norms, decay, &q);
                         if lb < c {
-                            frontier.push(Reverse((order_bits(lb), pos | ENTRY)));
+                            frontier.push(Reverse(heap_key(lb, pos | ENTRY)));
                         }
                     }
                 } else {
                     for child in [nd.left, nd.right] {
                         let lb = tree.node_root(child as usize, near, far, decay, &q);
                         if lb < c {
-                            frontier.push(Reverse((order_bits(lb), child)));
+                            frontier.push(Reverse(heap_key(lb, child)));
                         }
                     }
                 }
@@ -672,31 +729,85 @@ impl ReadoutTree {
         idx
     }
 
+    /// Node k's θ_min and trace range over the positions that may fire (θ_min = +∞, and
+    /// traces 0, when none may: its bound is then −∞).
     fn refresh(&mut self, k: usize) {
         let nd = &self.nodes[k];
-        let (lo, hi) = if nd.left == NONE {
-            self.trace[nd.lo as usize..nd.hi as usize]
-                .iter()
-                .fold((f64::INFINITY, 0.0f64), |(a, b), &v| (a.min(v), b.max(v)))
+        let (th, lo, hi) = if nd.left == NONE {
+            let (a, b) = (nd.lo as usize, nd.hi as usize);
+            let (mut th, mut lo, mut hi) = (f64::INFINITY, f64::INFINITY, 0.0f64);
+            for (&t, &v) in self.theta[a..b].iter().zip(&self.trace[a..b]) {
+                if t < f64::INFINITY {
+                    th = th.min(t);
+                    lo = lo.min(v);
+                    hi = hi.max(v);
+                }
+            }
+            (th, lo, hi)
         } else {
             let (l, r) = (
                 &self.nodes[nd.left as usize],
                 &self.nodes[nd.right as usize],
             );
-            (l.trace_min.min(r.trace_min), l.trace_max.max(r.trace_max))
+            (
+                l.theta_min.min(r.theta_min),
+                l.trace_min.min(r.trace_min),
+                l.trace_max.max(r.trace_max),
+            )
         };
-        self.nodes[k].trace_min = lo;
-        self.nodes[k].trace_max = hi;
+        let nd = &mut self.nodes[k];
+        nd.theta_min = th;
+        // No position may fire: a zero trace keeps decay × trace finite when decay is 0.
+        nd.trace_min = if th < f64::INFINITY { lo } else { 0.0 };
+        nd.trace_max = hi;
+    }
+
+    /// Marks position `pos` as able to fire or not; true if that changed.
+    fn set_live(&mut self, pos: usize, live: bool) -> bool {
+        let th = if live {
+            self.theta_fixed[pos]
+        } else {
+            f64::INFINITY
+        };
+        let changed = self.theta[pos].to_bits() != th.to_bits();
+        self.theta[pos] = th;
+        changed
+    }
+
+    /// Refreshes the nodes from position `pos`'s leaf up to the root.
+    fn refresh_up(&mut self, pos: usize) {
+        let mut k = self.leaf_of[pos];
+        while k != NONE {
+            self.refresh(k as usize);
+            k = self.nodes[k as usize].parent;
+        }
+    }
+
+    fn refresh_all(&mut self) {
+        // Children come after parents, so a reverse sweep refreshes bottom up.
+        for k in (0..self.nodes.len()).rev() {
+            self.refresh(k);
+        }
+    }
+
+    /// e^{−λ(t − t_base)}, the traces' common decay since the base.
+    #[inline]
+    fn decay(&self, t: f64) -> f64 {
+        let (bits, d) = self.decay_at.get();
+        if bits == t.to_bits() {
+            return d;
+        }
+        let d = (-self.lambda * (t - self.t_base)).exp();
+        self.decay_at.set((t.to_bits(), d));
+        d
     }
 
     fn rebase(&mut self, t: f64) {
         let f = (-self.lambda * (t - self.t_base)).exp();
         self.trace.iter_mut().for_each(|v| *v *= f);
         self.t_base = t;
-        // Children come after parents, so a reverse sweep refreshes bottom up.
-        for k in (0..self.nodes.len()).rev() {
-            self.refresh(k);
-        }
+        self.decay_at.set((f64::NAN.to_bits(), 0.0));
+        self.refresh_all();
     }
 
     /// Upper bound of every scaled margin in node k, for z̃ as `z` holds it.
@@ -716,16 +827,26 @@ impl ReadoutTree {
     fn cone_max(&self, k: usize, v: &Projected) -> f64 {
         let nd = &self.nodes[k];
         let slack = self.tol * v.full;
-        let c = &self.centers[k * self.dp..(k + 1) * self.dp];
-        let along: f64 = c.iter().zip(&v.zp).map(|(a, b)| a * b).sum();
+        // The planar and single-axis spans (recurrent layers, pools) without loops.
+        let (along, off) = match self.dp {
+            2 => {
+                let (c0, c1) = (self.centers[2 * k], self.centers[2 * k + 1]);
+                let (z0, z1) = (v.zp[0], v.zp[1]);
+                (c0 * z0 + c1 * z1, (c0 * z1 - c1 * z0).abs())
+            }
+            1 => (self.centers[k] * v.zp[0], 0.0),
+            dp => {
+                let c = &self.centers[k * dp..(k + 1) * dp];
+                let along: f64 = c.iter().zip(&v.zp).map(|(a, b)| a * b).sum();
+                if along >= v.zpn * nd.cos_a {
+                    return v.zpn + slack;
+                }
+                (along, (v.zpn * v.zpn - along * along).max(0.0).sqrt())
+            }
+        };
         if along >= v.zpn * nd.cos_a {
             return v.zpn + slack;
         }
-        let off = if self.dp == 2 {
-            (c[0] * v.zp[1] - c[1] * v.zp[0]).abs()
-        } else {
-            (v.zpn * v.zpn - along * along).max(0.0).sqrt()
-        };
         (along * nd.cos_a + off * nd.sin_a).min(v.zpn) + slack
     }
 

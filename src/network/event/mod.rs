@@ -52,10 +52,14 @@ use nalgebra::DVector;
 use serde::{Deserialize, Serialize};
 
 mod cone_tree;
+mod flow;
+mod kernels;
 
 use cone_tree::{Collect, Forest, MaxQuery, RootQuery};
+use flow::Flow;
+use kernels::Mat;
 
-use super::latent::{check_input, furthest_above_scan, LatentNetwork, LatentState, Propagator};
+use super::latent::{check_input, furthest_above_scan, LatentNetwork, LatentState};
 use crate::error::{Result, SpindleError};
 use crate::record::spikes::SpikeRecorder;
 
@@ -129,7 +133,9 @@ const ROOT_LIST: usize = 1;
 pub struct EventSim {
     net: LatentNetwork,
     state: LatentState,
-    prop: Propagator,
+    flow: Flow,
+    /// The readout basis U for z̃ = Uᵀz.
+    basis: Mat,
     opts: EventOptions,
     stats: EventStats,
     b: DVector<f64>,
@@ -141,7 +147,8 @@ pub struct EventSim {
     many_candidates: bool,
     /// The last substep proved every eligible neuron below threshold at its end.
     end_proven: bool,
-    refractory_ends: BinaryHeap<Reverse<u64>>,
+    /// (bits of the time its refractory period ends, neuron), earliest first.
+    refractory_ends: BinaryHeap<Reverse<(u64, u32)>>,
     // Scratch, so the inner loop does not allocate.
     /// z̃ = Uᵀz, the readout coordinates of the state being examined.
     z_read: DVector<f64>,
@@ -175,22 +182,14 @@ fn positive_time(field: &str, v: f64) -> Result<()> {
     }
 }
 
-/// a_iᵀv in the readout basis (column i of `readout_proj`). Below 8 dimensions nalgebra's
-/// dot product of dynamic vectors is a plain left-to-right sum from 0, so this loop gives the
-/// same number bit for bit without its shape checks; longer vectors go through nalgebra.
+/// a_iᵀv in the readout basis (column i of `readout_proj`), as nalgebra's `dot` rounds it.
 #[inline]
 fn readout_dot(net: &LatentNetwork, i: usize, v: &DVector<f64>) -> f64 {
     let d = net.readout_rank();
-    if d < 8 {
-        let a = &net.readout_proj().as_slice()[i * d..(i + 1) * d];
-        let mut s = 0.0;
-        for (x, y) in a.iter().zip(v.as_slice()) {
-            s += x * y;
-        }
-        s
-    } else {
-        net.readout_proj().column(i).dot(v)
-    }
+    kernels::dot(
+        &net.readout_proj().as_slice()[i * d..(i + 1) * d],
+        v.as_slice(),
+    )
 }
 
 /// Per population: `base`, or 4× the largest group of its neurons with one readout direction
@@ -263,8 +262,8 @@ impl EventSim {
         let h0 = 2f64.powi(cap.log2().floor() as i32);
         // Steps of arbitrary length go through the propagator's Taylor path; only the longest
         // (quiet stretches) recurs often enough to cache.
-        let mut prop = Propagator::new(&net);
-        prop.prepare(h0);
+        let flow = Flow::new(&net, h0);
+        let basis = Mat::new(net.basis().as_slice(), d, r);
         let tree = match opts.search {
             CandidateSearch::Tree => Some(Forest::build(&net)),
             CandidateSearch::Scan => None,
@@ -288,7 +287,8 @@ impl EventSim {
             pop_roots: Vec::new(),
             net,
             state,
-            prop,
+            flow,
+            basis,
             opts,
             stats: EventStats::default(),
             tree,
@@ -309,12 +309,36 @@ impl EventSim {
 
     /// Silences (or releases) one neuron from the current time on.
     pub fn set_silenced(&mut self, neuron: usize, silenced: bool) -> Result<()> {
-        self.state.set_silenced(neuron, silenced)
+        self.state.set_silenced(neuron, silenced)?;
+        if let Some(tree) = self.tree.as_mut() {
+            let t = self.state.t_s;
+            tree.set_eligible(neuron, self.state.eligible(&self.net, neuron, t));
+        }
+        Ok(())
     }
 
     /// Replaces the whole silenced mask (length N).
     pub fn set_silenced_mask(&mut self, mask: &[bool]) -> Result<()> {
-        self.state.set_silenced_mask(mask)
+        self.state.set_silenced_mask(mask)?;
+        if let Some(tree) = self.tree.as_mut() {
+            let (net, state) = (&self.net, &self.state);
+            tree.set_all_eligible(|i| state.eligible(net, i, state.t_s));
+        }
+        Ok(())
+    }
+
+    /// Ends the refractory periods that are over by t (the tree's eligibility flags follow).
+    fn release(&mut self, t: f64) {
+        while let Some(&Reverse((bits, i))) = self.refractory_ends.peek() {
+            if f64::from_bits(bits) > t {
+                break;
+            }
+            self.refractory_ends.pop();
+            if let Some(tree) = self.tree.as_mut() {
+                let i = i as usize;
+                tree.set_eligible(i, self.state.eligible(&self.net, i, t));
+            }
+        }
     }
 
     pub fn network(&self) -> &LatentNetwork {
@@ -334,7 +358,7 @@ impl EventSim {
     }
     /// Matrix exponentials computed so far (setup and cache misses).
     pub fn exponentials(&self) -> u64 {
-        self.prop.exponentials
+        self.flow.exponentials()
     }
 
     /// All voltages V_i at the current time (O(N·d); for inspection).
@@ -380,14 +404,20 @@ impl EventSim {
     }
 
     fn update_z_read(&mut self) {
-        self.z_read
-            .gemv_tr(1.0, self.net.basis(), &self.state.z, 0.0);
+        Self::read(&self.basis, &self.state.z, &mut self.z_read);
+    }
+
+    /// z̃ = Uᵀz (as `gemv_tr` rounds it).
+    #[inline]
+    fn read(basis: &Mat, z: &DVector<f64>, z_read: &mut DVector<f64>) {
+        basis.gemv_tr(z_read.as_mut_slice(), z.as_slice());
     }
 
     /// Fires, one at a time, every neuron at or above threshold now.
     fn fire_instant(&mut self, mut rec: Option<&mut SpikeRecorder>) -> Result<()> {
         let cap = self.max_spikes_per_instant();
         let mut fired = 0usize;
+        self.release(self.state.t_s);
         loop {
             self.update_z_read();
             let best = match self.opts.search {
@@ -406,16 +436,17 @@ impl EventSim {
                 ));
             }
             self.state.spike(&self.net, i);
+            let t = self.state.t_s;
             if let Some(tree) = self.tree.as_mut() {
-                let t = self.state.t_s;
-                tree.on_spike(i, self.state.rho_at(&self.net, i, t), t);
+                let again = self.state.eligible(&self.net, i, t);
+                tree.on_spike(i, self.state.rho_at(&self.net, i, t), t, again);
             }
             fired += 1;
             self.stats.spikes += 1;
             let refr = self.net.pop(i).refractory_s;
             if refr > 0.0 {
                 self.refractory_ends
-                    .push(Reverse((self.state.t_s + refr).to_bits()));
+                    .push(Reverse(((t + refr).to_bits(), i as u32)));
             }
             if let Some(r) = rec.as_deref_mut() {
                 r.record(self.state.t_s, i as u32, self.net.population_of()[i]);
@@ -488,10 +519,13 @@ impl EventSim {
             Some(k) => &self.states[k],
             None => &self.state.z,
         };
-        self.w.copy_from(&self.b);
-        self.w.gemv(1.0, self.net.f(), z, 1.0);
-        self.v_read.gemv_tr(1.0, self.net.basis(), &self.w, 0.0);
-        (self.w.norm(), self.v_read.norm())
+        self.flow
+            .velocity(z.as_slice(), self.b.as_slice(), self.w.as_mut_slice());
+        Self::read(&self.basis, &self.w, &mut self.v_read);
+        (
+            kernels::norm(self.w.as_slice()),
+            kernels::norm(self.v_read.as_slice()),
+        )
     }
 
     /// One substep from the current time: choose a length, prove the non-candidates safe
@@ -503,15 +537,9 @@ impl EventSim {
         self.t_step_s = t;
         let tol = self.opts.time_tol_s;
         // The step may not run past the end of the call or a refractory end.
-        while let Some(&Reverse(bits)) = self.refractory_ends.peek() {
-            if f64::from_bits(bits) <= t {
-                self.refractory_ends.pop();
-            } else {
-                break;
-            }
-        }
+        self.release(t);
         let mut t_stop = t_end_s;
-        if let Some(&Reverse(bits)) = self.refractory_ends.peek() {
+        if let Some(&Reverse((bits, _))) = self.refractory_ends.peek() {
             t_stop = t_stop.min(f64::from_bits(bits));
         }
         let h_lim = t_stop - t;
@@ -522,7 +550,7 @@ impl EventSim {
         let phi = self.net.f_norm();
         // Bounds the second derivative of the readout over any τ ≤ full (φ·full ≤ 1).
         let curv = self.net.uf_norm() * wn * (phi * full).exp() * (1.0 + 1e-9);
-        let slack = 1e-12 * self.z_read.norm();
+        let slack = 1e-12 * kernels::norm(self.z_read.as_slice());
 
         // Length and list in one query: the step ends where the (limit + 1)-th neuron's own
         // bound could first reach threshold, and lists those that could before.
@@ -560,7 +588,7 @@ impl EventSim {
                 return;
             }
         }
-        self.prop.advance(&mut self.state.z, &self.b, h);
+        self.flow.advance(&mut self.state.z, &self.b, h);
         self.state.t_s = t_new;
     }
 
@@ -840,11 +868,10 @@ impl EventSim {
         loop {
             self.stats.root_iters += 1;
             let (wn, _) = self.velocity(Some(0));
-            self.z_read
-                .gemv_tr(1.0, self.net.basis(), &self.states[0], 0.0);
+            Self::read(&self.basis, &self.states[0], &mut self.z_read);
             let rem = t_end - s;
             let curv = self.net.uf_norm() * wn * (phi * rem).exp() * (1.0 + 1e-9);
-            let slack = 1e-12 * self.z_read.norm();
+            let slack = 1e-12 * kernels::norm(self.z_read.as_slice());
             let mut tau = f64::INFINITY;
             self.stats.voltage_evals += self.cand.len() as u64;
             for &c in &self.cand {
@@ -858,7 +885,9 @@ impl EventSim {
                 return None;
             }
             let step = if tau > tol { tau } else { tol.min(rem) };
-            self.prop.advance(&mut self.states[0], &self.b, step);
+            // w = ż at states[0] is still in `w`: the series starts from it.
+            self.flow
+                .advance_from(&mut self.states[0], &self.b, step, self.w.as_slice());
             s += step;
             if s >= t_end {
                 // Moved by the tolerance onto the end without a proof: check there.
@@ -867,8 +896,7 @@ impl EventSim {
             }
             if tau <= tol {
                 // Within the tolerance of a possible crossing: fire if someone is over.
-                self.z_read
-                    .gemv_tr(1.0, self.net.basis(), &self.states[0], 0.0);
+                Self::read(&self.basis, &self.states[0], &mut self.z_read);
                 self.stats.voltage_evals += self.cand.len() as u64;
                 let over = self.cand.iter().any(|&c| {
                     Self::scaled_margin(&self.net, &self.state, &self.z_read, c as usize, s) >= 0.0
@@ -886,9 +914,8 @@ impl EventSim {
     fn search(&mut self, s: f64, len: f64, depth: usize) -> Option<f64> {
         self.stats.root_iters += 1;
         let (wn, v_read_norm) = self.velocity(Some(depth));
-        self.z_read
-            .gemv_tr(1.0, self.net.basis(), &self.states[depth], 0.0);
-        let z_read_norm = self.z_read.norm();
+        Self::read(&self.basis, &self.states[depth], &mut self.z_read);
+        let z_read_norm = kernels::norm(self.z_read.as_slice());
         let bnd = self.bound(len, wn, v_read_norm, z_read_norm);
         if self.max_candidate_margin(s + len) + bnd < 0.0 {
             return None;
@@ -898,8 +925,8 @@ impl EventSim {
         let (zs, znext) = (&lower[depth], &mut upper[0]);
         if len <= self.opts.time_tol_s || deepest {
             znext.copy_from(zs);
-            self.prop.advance(znext, &self.b, len);
-            self.z_read.gemv_tr(1.0, self.net.basis(), znext, 0.0);
+            self.flow.advance(znext, &self.b, len);
+            Self::read(&self.basis, znext, &mut self.z_read);
             let t_end = s + len;
             if self.max_candidate_margin(t_end) >= 0.0 {
                 self.z_fire.copy_from(&self.states[depth + 1]);
@@ -914,7 +941,7 @@ impl EventSim {
         }
         let (lower, upper) = self.states.split_at_mut(depth + 1);
         upper[0].copy_from(&lower[depth]);
-        self.prop.advance(&mut upper[0], &self.b, half);
+        self.flow.advance(&mut upper[0], &self.b, half);
         self.search(s + half, half, depth + 1)
     }
 }
