@@ -106,6 +106,8 @@ struct Projected {
     zp: Vec<f64>,
     zpn: f64,
     full: f64,
+    /// The tree's rounding allowance for this point, tol·‖z̃‖.
+    slack: f64,
 }
 
 /// One tree per population, and where each neuron sits.
@@ -122,6 +124,10 @@ pub(super) struct Forest {
     kept: BinaryHeap<(u64, u32)>,
     /// Min-heap of [`heap_key`]s (lower bound, node or neuron code) of [`Forest::first_roots`].
     frontier: BinaryHeap<Reverse<u64>>,
+    /// Leaf positions of [`Forest::first_roots`] as (lower bound, position), ascending per run.
+    sorted: Vec<(f64, u32)>,
+    /// Runs of `sorted` still in the frontier: (next, end).
+    runs: Vec<(u32, u32)>,
 }
 
 /// Orthonormal basis of the span of the unit directions `ids` (rows of `unit`, d each), as
@@ -200,6 +206,7 @@ impl Projected {
         }
         self.zpn = n2.sqrt();
         self.full = full;
+        self.slack = tree.tol * full;
     }
 }
 
@@ -302,6 +309,8 @@ impl Forest {
             far: Projected::default(),
             kept: BinaryHeap::new(),
             frontier: BinaryHeap::new(),
+            sorted: Vec::new(),
+            runs: Vec::new(),
         }
     }
 
@@ -547,6 +556,8 @@ impl Forest {
             far,
             kept,
             frontier,
+            sorted,
+            runs,
             ..
         } = self;
         for tree in trees.iter() {
@@ -563,13 +574,18 @@ impl Forest {
                     h
                 }
             };
-            // Best first over nodes and single neurons alike (a neuron's code has the top
+            // Best first over nodes and single neurons alike (a leaf run's code has the top
             // bit set), so exact roots are computed in the order of their lower bounds and
             // the search stops at the first bound that cannot beat the kept ones. Keys pack
             // the bound, rounded down to f32, above the code: one integer comparison per heap
             // step, and a smaller lower bound is still a lower bound.
-            const ENTRY: u32 = 1 << 31;
+            // A leaf's positions below the cut go into `sorted`, ascending by bound, as one
+            // run; the heap holds a run once, keyed by its next position's bound, so a leaf
+            // costs one heap entry plus one per exact root instead of one per position.
+            const RUN: u32 = 1 << 31;
             frontier.clear();
+            sorted.clear();
+            runs.clear();
             frontier.push(Reverse(heap_key(
                 tree.node_root(0, near, far, decay, &q),
                 0,
@@ -580,8 +596,15 @@ impl Forest {
                     break;
                 }
                 let code = key as u32;
-                if code & ENTRY != 0 {
-                    let pos = (code & !ENTRY) as usize;
+                if code & RUN != 0 {
+                    let run = (code & !RUN) as usize;
+                    let (next, end) = runs[run];
+                    let pos = sorted[next as usize].1 as usize;
+                    if next + 1 < end {
+                        runs[run].0 = next + 1;
+                        let lb = sorted[next as usize + 1].0;
+                        frontier.push(Reverse(heap_key(lb, code)));
+                    }
                     stats.voltage_evals += 1;
                     let id = tree.ids[pos];
                     if let Some(r) = exact(id as usize) {
@@ -597,11 +620,24 @@ impl Forest {
                 stats.tree_nodes += 1;
                 let nd = &tree.nodes[code as usize];
                 if nd.left == NONE {
+                    let start = sorted.len();
                     for pos in nd.lo..nd.hi {
                         let lb = tree.leaf_root(pos as usize, z_read, v_read, norms, decay, &q);
                         if lb < c {
-                            frontier.push(Reverse(heap_key(lb, pos | ENTRY)));
+                            // Insertion into the run (a leaf holds at most a few).
+                            let mut k = sorted.len();
+                            sorted.push((lb, pos));
+                            while k > start && sorted[k - 1].0 > lb {
+                                sorted[k] = sorted[k - 1];
+                                k -= 1;
+                            }
+                            sorted[k] = (lb, pos);
                         }
+                    }
+                    if sorted.len() > start {
+                        let run = runs.len() as u32;
+                        runs.push((start as u32, sorted.len() as u32));
+                        frontier.push(Reverse(heap_key(sorted[start].0, run | RUN)));
                     }
                 } else {
                     for child in [nd.left, nd.right] {
@@ -823,14 +859,15 @@ impl ReadoutTree {
     /// ‖v‖cos(max(0, β − α)), β the angle of v from the axis ĉ. Written without a division
     /// or (in a plane) a square root: ‖v‖cos(β − α) = (ĉᵀv)cos α + ‖v‖sin β·sin α, and
     /// ‖v‖sin β is the part of v off the axis, a cross product when d_p = 2.
-    #[inline]
+    #[inline(always)]
     fn cone_max(&self, k: usize, v: &Projected) -> f64 {
         let nd = &self.nodes[k];
-        let slack = self.tol * v.full;
+        let slack = v.slack;
         // The planar and single-axis spans (recurrent layers, pools) without loops.
         let (along, off) = match self.dp {
             2 => {
-                let (c0, c1) = (self.centers[2 * k], self.centers[2 * k + 1]);
+                let c = &self.centers[2 * k..2 * k + 2];
+                let (c0, c1) = (c[0], c[1]);
                 let (z0, z1) = (v.zp[0], v.zp[1]);
                 (c0 * z0 + c1 * z1, (c0 * z1 - c1 * z0).abs())
             }

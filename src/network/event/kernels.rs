@@ -95,32 +95,31 @@ pub(super) fn gemv_tr(y: &mut [f64], a: &[f64], x: &[f64]) {
 pub(super) struct Sparse {
     rows: usize,
     cols: usize,
+    /// (column, row, value) in column-major order: one flat loop keeps each row's terms in
+    /// column order, as the dense product adds them.
+    entries: Vec<(u32, u32, f64)>,
     /// Entries of column j: start[j]..start[j + 1].
     start: Vec<u32>,
-    row: Vec<u32>,
-    val: Vec<f64>,
 }
 
 impl Sparse {
     /// From a column-major `rows × cols` matrix.
     pub(super) fn new(a: &[f64], rows: usize, cols: usize) -> Self {
         let mut start = vec![0u32];
-        let (mut row, mut val) = (Vec::new(), Vec::new());
+        let mut entries = Vec::new();
         for j in 0..cols {
             for (i, &v) in a[j * rows..(j + 1) * rows].iter().enumerate() {
                 if v != 0.0 {
-                    row.push(i as u32);
-                    val.push(v);
+                    entries.push((j as u32, i as u32, v));
                 }
             }
-            start.push(row.len() as u32);
+            start.push(entries.len() as u32);
         }
         Sparse {
             rows,
             cols,
+            entries,
             start,
-            row,
-            val,
         }
     }
 
@@ -133,11 +132,8 @@ impl Sparse {
         } else if beta != 1.0 {
             y.iter_mut().for_each(|v| *v *= beta);
         }
-        for (j, &xj) in x.iter().enumerate() {
-            let (a, b) = (self.start[j] as usize, self.start[j + 1] as usize);
-            for (&i, &v) in self.row[a..b].iter().zip(&self.val[a..b]) {
-                y[i as usize] += alpha * v * xj;
-            }
+        for &(j, i, v) in &self.entries {
+            y[i as usize] += alpha * v * x[j as usize];
         }
     }
 
@@ -146,23 +142,20 @@ impl Sparse {
     #[inline]
     pub(super) fn gemv_tr(&self, y: &mut [f64], x: &[f64]) {
         debug_assert!(y.len() == self.cols && x.len() == self.rows);
-        let main = self.rows / 8 * 8;
+        let main = (self.rows / 8 * 8) as u32;
         for (j, yj) in y.iter_mut().enumerate() {
-            let (a, b) = (self.start[j] as usize, self.start[j + 1] as usize);
-            let (rows, vals) = (&self.row[a..b], &self.val[a..b]);
+            let col = &self.entries[self.start[j] as usize..self.start[j + 1] as usize];
+            let split = col.partition_point(|e| e.1 < main);
             let mut acc = [0.0f64; 8];
-            let mut k = 0;
-            while k < rows.len() && (rows[k] as usize) < main {
-                let i = rows[k] as usize;
-                acc[i % 8] += vals[k] * x[i];
-                k += 1;
+            for &(_, i, v) in &col[..split] {
+                acc[(i % 8) as usize] += v * x[i as usize];
             }
             let mut res = 0.0;
             res += acc[0] + acc[4];
             res += acc[1] + acc[5];
             res += acc[2] + acc[6];
             res += acc[3] + acc[7];
-            for (&i, &v) in rows[k..].iter().zip(&vals[k..]) {
+            for &(_, i, v) in &col[split..] {
                 res += v * x[i as usize];
             }
             *yj = res;
@@ -171,7 +164,7 @@ impl Sparse {
 
     /// Stored entries over all entries.
     pub(super) fn density(&self) -> f64 {
-        self.val.len() as f64 / (self.rows * self.cols).max(1) as f64
+        self.entries.len() as f64 / (self.rows * self.cols).max(1) as f64
     }
 }
 
