@@ -11,8 +11,8 @@
 /// `a.dot(b)` of two dynamic vectors (equal lengths).
 #[inline]
 pub(super) fn dot(a: &[f64], b: &[f64]) -> f64 {
-    let n = a.len().min(b.len());
-    let (a, b) = (&a[..n], &b[..n]);
+    let n = a.len();
+    let b = &b[..n];
     let mut res = 0.0;
     let mut i = 0;
     let mut acc = [0.0f64; 8];
@@ -98,20 +98,29 @@ pub(super) struct Sparse {
     /// (column, row, value) in column-major order: one flat loop keeps each row's terms in
     /// column order, as the dense product adds them.
     entries: Vec<(u32, u32, f64)>,
-    /// Entries of column j: start[j]..start[j + 1].
+    /// Entries of column j: start[j]..start[j + 1], those in rows below 8·⌊rows/8⌋ (the
+    /// dot product's accumulators) before split[j].
     start: Vec<u32>,
+    split: Vec<u32>,
 }
 
 impl Sparse {
     /// From a column-major `rows × cols` matrix.
     pub(super) fn new(a: &[f64], rows: usize, cols: usize) -> Self {
-        let mut start = vec![0u32];
+        let (mut start, mut split) = (vec![0u32], Vec::new());
         let mut entries = Vec::new();
+        let main = rows / 8 * 8;
         for j in 0..cols {
             for (i, &v) in a[j * rows..(j + 1) * rows].iter().enumerate() {
+                if i == main {
+                    split.push(entries.len() as u32);
+                }
                 if v != 0.0 {
                     entries.push((j as u32, i as u32, v));
                 }
+            }
+            if main == rows {
+                split.push(entries.len() as u32);
             }
             start.push(entries.len() as u32);
         }
@@ -120,6 +129,7 @@ impl Sparse {
             cols,
             entries,
             start,
+            split,
         }
     }
 
@@ -142,12 +152,14 @@ impl Sparse {
     #[inline]
     pub(super) fn gemv_tr(&self, y: &mut [f64], x: &[f64]) {
         debug_assert!(y.len() == self.cols && x.len() == self.rows);
-        let main = (self.rows / 8 * 8) as u32;
         for (j, yj) in y.iter_mut().enumerate() {
-            let col = &self.entries[self.start[j] as usize..self.start[j + 1] as usize];
-            let split = col.partition_point(|e| e.1 < main);
+            let (a, m, b) = (
+                self.start[j] as usize,
+                self.split[j] as usize,
+                self.start[j + 1] as usize,
+            );
             let mut acc = [0.0f64; 8];
-            for &(_, i, v) in &col[..split] {
+            for &(_, i, v) in &self.entries[a..m] {
                 acc[(i % 8) as usize] += v * x[i as usize];
             }
             let mut res = 0.0;
@@ -155,7 +167,7 @@ impl Sparse {
             res += acc[1] + acc[5];
             res += acc[2] + acc[6];
             res += acc[3] + acc[7];
-            for &(_, i, v) in &col[split..] {
+            for &(_, i, v) in &self.entries[m..b] {
                 res += v * x[i as usize];
             }
             *yj = res;

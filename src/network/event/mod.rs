@@ -44,6 +44,14 @@
 //! directions (the index, in `cone_tree`), with threshold and self-reset-trace bounds per
 //! node, so the roots, the leading margin and the candidates cost O(d log N) plus the
 //! neurons actually near threshold. Both give the same spikes and substeps (tested).
+//! The node bounds count only neurons that may fire now: a spike that starts a refractory
+//! period, its end (popped at the first substep or instant at or after it) and silencing
+//! update the tree's flags, so a pool whose low-threshold units are refractory is searched
+//! in O(log n), not by visiting each refractory unit.
+//!
+//! **Arithmetic.** The stepper's products (F z + b, Uᵀz, the propagator) run on slices in
+//! nalgebra's own operation order (`kernels`, `flow`): the same numbers as the nalgebra calls
+//! they replace, so the spikes, substeps and root iterations do not depend on the rewrite.
 
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
