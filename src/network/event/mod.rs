@@ -953,3 +953,67 @@ impl EventSim {
         self.search(s + half, half, depth + 1)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::network::bench::standard_network;
+    use crate::network::latent::Population;
+
+    /// The tree's eligibility flags (refractory ends, silencing switched mid-run, one neuron
+    /// and the whole mask) prune exactly what the scan skips: identical spikes and substeps.
+    #[test]
+    fn refractory_and_silencing_flags_keep_tree_equal_to_scan() {
+        let n = 300;
+        let base = standard_network(n, 3).unwrap();
+        let net0 = &base.network;
+        let pops = vec![
+            Population {
+                refractory_s: 4e-3,
+                ..Population::new("refractory", 20.0, net0.populations()[0].kappa)
+            },
+            Population::new("free", 20.0, net0.populations()[0].kappa),
+        ];
+        let net = LatentNetwork::new(
+            net0.f().clone(),
+            net0.readout().clone(),
+            net0.jumps().clone(),
+            net0.thresholds().to_vec(),
+            (0..n).map(|i| (i % 2) as u8).collect(),
+            pops,
+        )
+        .unwrap();
+        let mut runs = Vec::new();
+        for search in [CandidateSearch::Scan, CandidateSearch::Tree] {
+            let opts = EventOptions {
+                search,
+                ..EventOptions::default()
+            };
+            let mut sim = EventSim::new(net.clone(), base.z0.clone(), opts).unwrap();
+            sim.set_input(base.b.clone()).unwrap();
+            let mut rec = SpikeRecorder::new();
+            sim.advance(0.2, Some(&mut rec)).unwrap();
+            let mask: Vec<bool> = (0..n).map(|i| i % 3 == 0).collect();
+            sim.set_silenced_mask(&mask).unwrap();
+            sim.advance(0.4, Some(&mut rec)).unwrap();
+            sim.set_silenced(3, false).unwrap();
+            sim.set_silenced(4, true).unwrap();
+            sim.advance(0.6, Some(&mut rec)).unwrap();
+            let cleared: Vec<bool> = mask.iter().map(|_| false).collect();
+            sim.set_silenced_mask(&cleared).unwrap();
+            sim.advance(0.8, Some(&mut rec)).unwrap();
+            runs.push((rec, sim.stats()));
+        }
+        let ((a, sa), (b, sb)) = (&runs[0], &runs[1]);
+        assert!(a.total() > 300, "{}", a.total());
+        assert_eq!(a.neurons(), b.neurons());
+        assert_eq!(a.times_s(), b.times_s());
+        assert_eq!(sa.substeps, sb.substeps);
+        // Silenced neurons stayed silent while silenced.
+        for (&t, &i) in a.times_s().iter().zip(a.neurons()) {
+            if (0.2..0.6).contains(&t) && i % 3 == 0 && i != 3 {
+                panic!("silenced neuron {i} fired at {t}");
+            }
+        }
+    }
+}
