@@ -5,13 +5,14 @@
 #
 #   bench/engine_counts.sh                      # N = 1600 (1 s), 10 000 (0.2 s), 100 000 (0.03 s)
 #   SPINDLE=/path/to/other/spindle bench/engine_counts.sh   # the same runs with another build
+#   RUNS="1600:0.2" bench/engine_counts.sh                  # N:T pairs
 set -u
 cd "$(dirname "$0")/.."
 SPINDLE=${SPINDLE:-target/release/spindle}
 [ -x "$SPINDLE" ] || cargo build --release --quiet || exit 1
 TMP=$(mktemp -d)
-for run in ${RUNS:-"1600 1" "10000 0.2" "100000 0.03"}; do
-  set -- $run
+for run in ${RUNS:-1600:1 10000:0.2 100000:0.03}; do
+  set -- ${run/:/ }
   valgrind --tool=callgrind --callgrind-out-file="$TMP/cg.out" --toggle-collect='*sample_readout*' \
     "$SPINDLE" bench scn --neurons "$1" --duration-s "$2" > "$TMP/r.json" 2> /dev/null || exit 1
   ir=$(callgrind_annotate "$TMP/cg.out" | awk '/PROGRAM TOTALS/ {gsub(",", "", $1); print $1}')
