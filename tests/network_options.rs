@@ -167,7 +167,7 @@ fn lean_sd_with_afferent_code(code: &mut dyn FnMut(f64) -> f64, steps: usize) ->
 fn the_afferent_count_code_is_noise_shaped_so_a_coarse_quantum_costs_the_bicycle_little() {
     // The afferents' spikes reach the estimator as quanta q of ∫y dt with the residual carried
     // over (compile docs): the error is a bounded integral, not white. On the BDP's linear
-    // loop a quantum of 3 % of s_y·dt (≈ 2.6 k afferent spikes/s in all) costs ~1 % of lean sd,
+    // loop a quantum of 3 % of s_y·dt (≈ 14 k afferent spikes/s in all) costs ~1 % of lean sd,
     // where a white error of the same per-period size would multiply it by tens.
     let steps = 30_000;
     let dt = 0.01;
