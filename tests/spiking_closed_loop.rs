@@ -134,3 +134,47 @@ fn spike_counts_of_a_fixed_seed_run_are_pinned() {
     // A change here is a change in cost or in the compiled network: check it is intended.
     assert_eq!(counts, [2390, 295, 1292]);
 }
+
+#[test]
+fn a_bounded_raster_is_cut_at_an_instant_and_complete_before_it() {
+    let c = spiking_support::cip(1e-2, 2.0);
+    let spec = NetworkSpec::shipped("small").unwrap();
+    let opts = SpikingOptions {
+        stats_from_s: 0.0,
+        raster_window_s: Some((0.0, f64::INFINITY)),
+        silencing: None,
+    };
+    let (full, _, _) = run(&c, &spec, opts, 5);
+    let all = full.raster();
+    assert!(all.total() > 100 && full.raster_cut_s().is_none());
+    // The same run bounded at 100 stored spikes: cut at the time of the 101st, with every
+    // spike before it and none at it.
+    let net = compile_controller(&c.design, 0.01, &c.target, &spec).unwrap();
+    let mut ctl = SpikingController::new(net, 0.01, opts).unwrap();
+    ctl.limit_raster(100);
+    let x_bar = c.design.equilibrium(&c.target).unwrap();
+    let mut noise = NoiseSource::new(&c.design.noise, 5);
+    run_closed_loop(
+        &c.setup.plant,
+        &c.design,
+        &c.setup.sensing,
+        &mut ctl,
+        &mut noise,
+        &c.setup.loop_spec,
+        x_bar.as_slice(),
+        &mut TraceRecorder::new(2, 1, 1),
+    )
+    .unwrap();
+    let cut = ctl.raster_cut_s().expect("not cut");
+    assert_eq!(cut, all.times_s()[100]);
+    let kept = all.times_s().iter().filter(|&&t| t < cut).count();
+    let r = ctl.raster();
+    assert_eq!(r.total() as usize, kept);
+    assert_eq!(r.times_s(), &all.times_s()[..kept]);
+    assert_eq!(r.neurons(), &all.neurons()[..kept]);
+    // The statistics still count the whole run.
+    assert_eq!(
+        ctl.layer_stats().iter().map(|s| s.spikes).sum::<u64>(),
+        all.total()
+    );
+}

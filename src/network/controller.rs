@@ -107,6 +107,9 @@ pub struct SpikingController {
     x_hat: DVector<f64>,
     scratch: SpikeRecorder,
     raster: SpikeRecorder,
+    /// Most spikes the raster stores; the first spike beyond it ends the raster there.
+    raster_max: usize,
+    raster_cut_s: Option<f64>,
     stats: NeuronStats,
     silenced: bool,
 }
@@ -174,6 +177,8 @@ impl SpikingController {
             opts,
             scratch: SpikeRecorder::new(),
             raster: SpikeRecorder::new(),
+            raster_max: usize::MAX,
+            raster_cut_s: None,
             stats: NeuronStats {
                 count: vec![0; nn],
                 last: vec![f64::NAN; nn],
@@ -243,6 +248,18 @@ impl SpikingController {
         &self.raster
     }
 
+    /// Bounds the stored raster at `max_spikes`: once a spike would exceed it, the raster
+    /// ends at that spike's time (spikes stored at the same instant are dropped too), so it
+    /// stays a complete record of [window start, [`SpikingController::raster_cut_s`]).
+    pub fn limit_raster(&mut self, max_spikes: usize) {
+        self.raster_max = max_spikes;
+    }
+
+    /// Where the raster was cut by [`SpikingController::limit_raster`] (None: not cut).
+    pub fn raster_cut_s(&self) -> Option<f64> {
+        self.raster_cut_s
+    }
+
     /// Per-neuron spike counts since `stats_from_s`.
     pub fn neuron_counts(&self) -> &[u64] {
         &self.stats.count
@@ -310,8 +327,13 @@ impl SpikingController {
             .zip(self.scratch.populations())
         {
             if let Some((a, b)) = window {
-                if t >= a && t < b {
-                    self.raster.record(t, i, p);
+                if t >= a && t < b && self.raster_cut_s.is_none() {
+                    if self.raster.times_s().len() < self.raster_max {
+                        self.raster.record(t, i, p);
+                    } else {
+                        self.raster.truncate_from(t);
+                        self.raster_cut_s = Some(t);
+                    }
                 }
             }
             if t < from {

@@ -67,6 +67,23 @@ impl SpikeRecorder {
     pub fn count_of(&self, neuron: u32) -> usize {
         self.neurons.iter().filter(|&&n| n == neuron).count()
     }
+    /// Drops the stored spikes at t ≥ `t_s` (the last ones: spikes arrive in time order) and
+    /// their counts, so that what stays is every spike before `t_s`.
+    pub fn truncate_from(&mut self, t_s: f64) {
+        while let Some(&t) = self.times_s.last() {
+            if t < t_s {
+                break;
+            }
+            self.times_s.pop();
+            self.neurons.pop();
+            if let Some(p) = self.populations.pop() {
+                if let Some(c) = self.counts.get_mut(p as usize) {
+                    *c -= 1;
+                }
+            }
+        }
+    }
+
     /// Forgets everything recorded so far, keeping the mode.
     pub fn clear(&mut self) {
         self.times_s.clear();
