@@ -210,6 +210,9 @@ pub fn resolve_network(field: &str, reference: &str, files: &Files) -> Result<Ne
 pub const MAX_POINTS: u64 = 1_000_000;
 /// Most samples of balance-angle trace a sweep may keep in memory (2 GiB of f64).
 pub const MAX_TRACE_VALUES: u64 = 1 << 28;
+/// Most spikes one raster run stores (13 bytes each in memory and in `spikes.npz`, about
+/// 220 MB); a run that fires more has its recorded period cut at the first spike beyond.
+pub const MAX_RASTER_SPIKES: u64 = 1 << 24;
 /// Most seeds per σ.
 pub const MAX_SEEDS: u32 = 10_000;
 /// Most σ values per decade.
@@ -288,6 +291,20 @@ pub struct OutputSection {
     /// Skip the figures (tests).
     #[serde(default)]
     pub no_figures: bool,
+    /// The spiking half's raster (`crate::experiments::raster`): "window" (default),
+    /// "all" or "none". Needs a `[spiking]` section.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub raster: Option<crate::experiments::raster::RasterMode>,
+    /// Length of the recorded window after the warm-up (s; default 2).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub raster_window_s: Option<f64>,
+    /// σ of the raster run (nearest σ of the spiking half); default: the spiking half's
+    /// median σ.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub raster_sigma: Option<f64>,
+    /// Seed index of the raster run (below `spiking.seeds`); default 0.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub raster_seed: Option<u32>,
 }
 
 impl ExperimentConfig {
@@ -487,6 +504,46 @@ impl ExperimentConfig {
         }
         if let Some(v) = self.output.example_sigma {
             finite_positive("output.example_sigma", v)?;
+        }
+        self.validate_raster()
+    }
+
+    /// Checks the raster options of `[output]` against the spiking half.
+    fn validate_raster(&self) -> Result<()> {
+        let o = &self.output;
+        let Some(sp) = &self.spiking else {
+            let given = [
+                ("output.raster", o.raster.is_some()),
+                ("output.raster_window_s", o.raster_window_s.is_some()),
+                ("output.raster_sigma", o.raster_sigma.is_some()),
+                ("output.raster_seed", o.raster_seed.is_some()),
+            ];
+            if let Some((field, _)) = given.iter().find(|(_, set)| *set) {
+                return Err(SpindleError::invalid(
+                    *field,
+                    "set",
+                    "a raster records a spiking run: add a [spiking] section",
+                ));
+            }
+            return Ok(());
+        };
+        if let Some(w) = o.raster_window_s {
+            crate::experiments::raster::check_window("output.raster_window_s", w)?;
+        }
+        if let Some(v) = o.raster_sigma {
+            finite_positive("output.raster_sigma", v)?;
+        }
+        if let Some(j) = o.raster_seed {
+            if j >= sp.seeds {
+                return Err(SpindleError::invalid(
+                    "output.raster_seed",
+                    j,
+                    format!(
+                        "the spiking half runs seed indices 0..{} (spiking.seeds)",
+                        sp.seeds
+                    ),
+                ));
+            }
         }
         Ok(())
     }

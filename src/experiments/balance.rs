@@ -1,7 +1,10 @@
 //! A balance experiment (Fig. 2 for the CIP, Fig. 4 for the bicycles) with the rate controller:
 //! the sweep, its tables, traces and figures, written into one run folder that appears only
-//! when complete.
+//! when complete. With a `[spiking]` half, one of its runs is also recorded spike by spike
+//! into `spikes.npz` and `raster.json` ([`super::raster`]; the run is chosen by
+//! [`super::spiking_half::raster_choice`]).
 
+use super::raster::{RasterPlan, WithSpikes};
 use super::run_folder::Stage;
 use super::runner::{self, Experiment, PointSpec, Progress, RunOptions, Shard};
 use super::sweep::{run_point, RunResult, Setup, SigmaRow, SweepOutput};
@@ -36,6 +39,8 @@ pub struct SweepPrep {
     /// (σ index, seed index) of each spiking point.
     spiking: Vec<(usize, usize)>,
     spec: Option<NetworkSpec>,
+    /// The raster point (appended last): its plan and the spiking run it records.
+    raster: Option<(RasterPlan, usize, usize)>,
     started: std::time::Instant,
     started_utc: String,
 }
@@ -57,7 +62,7 @@ fn rate_cost_per_sim_s(kind: &str) -> f64 {
 }
 
 impl Experiment for Sweep<'_> {
-    type Point = RunResult;
+    type Point = WithSpikes<RunResult>;
     type Prepared = SweepPrep;
     type Output = BalanceReport;
 
@@ -90,6 +95,9 @@ impl Experiment for Sweep<'_> {
             .collect::<Result<_>>()?;
         let spec = super::spiking_half::spec_of(cfg)?;
         Ok(SweepPrep {
+            raster: spec
+                .as_ref()
+                .and_then(|_| super::spiking_half::raster_choice(cfg)),
             spiking: super::spiking_half::points(cfg),
             setup,
             sigmas,
@@ -114,13 +122,18 @@ impl Experiment for Sweep<'_> {
             })
         });
         let spiking_points = prep.spiking.iter().map(|&(i, j)| PointSpec {
-            key: format!("spiking_s{i:03}_r{j:03}"),
+            key: super::spiking_half::point_key(i, j),
             cost_s: spiking + rate,
         });
-        rate_points.chain(spiking_points).collect()
+        let per_sim_s = spiking / sim_s.max(f64::MIN_POSITIVE);
+        let raster = prep.raster.map(|(plan, i, j)| PointSpec {
+            key: plan.key(&super::spiking_half::point_key(i, j)),
+            cost_s: per_sim_s * plan.sim_s(self.cfg.sim.warmup_s, self.cfg.control.dt_s),
+        });
+        rate_points.chain(spiking_points).chain(raster).collect()
     }
 
-    fn compute(&self, prep: &SweepPrep, k: usize) -> Result<RunResult> {
+    fn compute(&self, prep: &SweepPrep, k: usize) -> Result<WithSpikes<RunResult>> {
         let seeds = self.cfg.sweep.seeds as usize;
         let n_rate = prep.rate_points(self.cfg);
         if k < n_rate {
@@ -132,13 +145,27 @@ impl Experiment for Sweep<'_> {
                 i,
                 j,
                 prep.sigmas[i],
-            );
+            )
+            .map(WithSpikes::Point);
         }
-        let (i, j) = prep.spiking[k - n_rate];
         let spec = prep
             .spec
             .as_ref()
             .ok_or_else(|| SpindleError::Usage("spiking point without a network".into()))?;
+        let Some(&(i, j)) = prep.spiking.get(k - n_rate) else {
+            let (plan, i, j) = prep
+                .raster
+                .ok_or_else(|| SpindleError::Usage(format!("no point {k} in this sweep")))?;
+            return super::spiking_half::record_raster(
+                self.cfg,
+                &prep.setup,
+                &prep.designs[i],
+                spec,
+                (i, j),
+                plan,
+            )
+            .map(|s| WithSpikes::Spikes(Box::new(s)));
+        };
         super::spiking_half::run_point(
             self.cfg,
             &prep.setup,
@@ -148,15 +175,17 @@ impl Experiment for Sweep<'_> {
             j,
             prep.sigmas[i],
         )
+        .map(WithSpikes::Point)
     }
 
     fn summarise(
         &self,
         prep: &SweepPrep,
-        mut points: Vec<RunResult>,
+        points: Vec<WithSpikes<RunResult>>,
         computed: usize,
     ) -> Result<BalanceReport> {
         let cfg = self.cfg;
+        let (mut points, spikes) = super::raster::split(points, prep.raster.is_some())?;
         let spiking_runs = points.split_off(prep.rate_points(cfg));
         let sweep = SweepOutput::new(prep.sigmas.clone(), points);
         let mut report = report(cfg, &prep.setup, &sweep)?;
@@ -169,6 +198,7 @@ impl Experiment for Sweep<'_> {
                 report.example_sigma,
             )
         });
+        report.spikes = spikes;
         report.points_computed = computed;
         report.wall_s = prep.started.elapsed().as_secs_f64();
         report.started_utc.clone_from(&prep.started_utc);
@@ -183,11 +213,40 @@ impl Experiment for Sweep<'_> {
             .ok_or_else(|| SpindleError::Usage("report without its sweep".into()))?;
         write_tables(stage, sweep, report)?;
         write_traces(stage, self.cfg, sweep)?;
+        if let Some(rec) = &report.spikes {
+            let (i, j) = prep.raster.map_or((0, 0), |(_, i, j)| (i, j));
+            let run = sweep_run_meta(self.cfg, prep, i, j);
+            let window = self.cfg.output.raster_window_s;
+            super::raster::write(
+                stage,
+                rec,
+                window.unwrap_or_else(super::raster::default_window_s),
+                run,
+            )?;
+        }
         if !self.cfg.output.no_figures {
             super::figures::balance(stage, &prep.setup, report)?;
         }
         Ok(())
     }
+}
+
+/// Which spiking run the raster records, for `raster.json`.
+fn sweep_run_meta(
+    cfg: &ExperimentConfig,
+    prep: &SweepPrep,
+    i: usize,
+    j: usize,
+) -> serde_json::Value {
+    serde_json::json!({
+        "point": super::spiking_half::point_key(i, j),
+        "sigma_index": i,
+        "sigma": prep.sigmas.get(i),
+        "seed_index": j,
+        "seed": super::sweep::noise_seed(cfg.sweep.seed, j).to_string(),
+        "network": prep.spec.as_ref().map(|s| s.name.clone()),
+        "recurrent_neurons": prep.spec.as_ref().map(|s| s.recurrent.neurons),
+    })
 }
 
 /// Runs the whole sweep and, if `out` is given, writes its run folder there (resuming from
@@ -297,6 +356,7 @@ fn report(cfg: &ExperimentConfig, setup: &Setup, sweep: &SweepOutput) -> Result<
             .map(|r| r.theta.clone())
             .unwrap_or_default(),
         sweep: None,
+        spikes: None,
     })
 }
 

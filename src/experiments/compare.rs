@@ -17,6 +17,7 @@
 //! sigmas = [1e-3, 1e-2]
 //! seed = 240300951
 //! [output]
+//! raster = "window"                      # or "all" (warm-up end to the end) or "none"
 //! raster_window_s = 2.0                  # spikes stored from the end of the warm-up
 //! raster_sigma = 1e-2                    # which run's raster is written (nearest grid point)
 //! raster_neurons = 200
@@ -25,7 +26,12 @@
 //! at_s = 30.0
 //! fraction = 0.5
 //! ```
+//!
+//! The raster (`spikes.npz`, `raster_*.npy`, `raster.json`, the raster figure) is of one run,
+//! recorded by a point of its own ([`super::raster`]); default run: the largest σ ≤ 1e-2 and
+//! the largest N. A `raster_window_s` of 0 writes no raster, as `raster = "none"` does.
 
+use super::raster::{RasterMode, RasterPlan, RasterRun, RecordedSpikes, WithSpikes};
 use super::run_folder::Stage;
 use super::runner::{self, Experiment, PointSpec, RunOptions};
 use super::sweep::noise_seed;
@@ -99,6 +105,9 @@ pub struct ComparisonConfig {
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CompareOutput {
+    /// "window" (default), "all" or "none" ([`super::raster`]).
+    #[serde(default)]
+    pub raster: RasterMode,
     /// Length of the stored raster window after the warm-up (s).
     #[serde(default = "default_raster_window")]
     pub raster_window_s: f64,
@@ -119,6 +128,7 @@ fn default_raster_window() -> f64 {
 impl Default for CompareOutput {
     fn default() -> Self {
         CompareOutput {
+            raster: RasterMode::default(),
             raster_window_s: default_raster_window(),
             raster_sigma: None,
             raster_neurons: None,
@@ -359,6 +369,9 @@ pub struct Comparison {
     pub raster: Option<SpikeRecorder>,
     #[serde(skip)]
     pub layer_sizes: [usize; 3],
+    /// The raster point's spikes, on the row of the run it records (for the writers).
+    #[serde(skip)]
+    pub spikes: Option<RecordedSpikes>,
 }
 
 /// A comparison as stored in the point folder: the row with its raster window.
@@ -566,6 +579,7 @@ pub fn compare_point(
         samples,
         raster: Some(ctl.spiking.raster().clone()),
         layer_sizes,
+        spikes: None,
     })
 }
 
@@ -575,10 +589,46 @@ pub struct ComparisonPrep {
     designs: Vec<LqgDesign>,
     neurons: Vec<usize>,
     spec: NetworkSpec,
+    /// The raster point (appended last): its plan and the (σ index, N index) it records.
+    raster: Option<(RasterPlan, usize, usize)>,
+}
+
+impl ComparisonConfig {
+    /// The raster's plan and run (σ index, N index), or None (module docs).
+    pub fn raster_choice(&self) -> Result<Option<(RasterPlan, usize, usize)>> {
+        let o = &self.output;
+        let Some(plan) = RasterPlan::new(
+            o.raster,
+            o.raster_window_s,
+            self.sim.duration_s,
+            self.control.dt_s,
+        ) else {
+            return Ok(None);
+        };
+        let want_sigma = o.raster_sigma.unwrap_or_else(|| {
+            self.sigmas
+                .iter()
+                .cloned()
+                .filter(|s| *s <= 1e-2 * (1.0 + 1e-9))
+                .fold(self.sigmas[0], f64::max)
+        });
+        let i_sigma = stats::nearest_by(&self.sigmas, |s| s.ln(), want_sigma.ln());
+        let ns = self.neuron_grid()?;
+        let want_n = o
+            .raster_neurons
+            .map(|n| n as f64)
+            .unwrap_or_else(|| ns.iter().copied().max().unwrap_or(1) as f64);
+        let i_n = stats::nearest_by(&ns, |n| *n as f64, want_n);
+        Ok(Some((plan, i_sigma, i_n)))
+    }
+}
+
+fn point_key(i: usize, j: usize) -> String {
+    format!("cmp_s{i:03}_n{j:03}")
 }
 
 impl Experiment for ComparisonConfig {
-    type Point = StoredComparison;
+    type Point = WithSpikes<StoredComparison>;
     type Prepared = ComparisonPrep;
     type Output = Vec<Comparison>;
 
@@ -614,6 +664,7 @@ impl Experiment for ComparisonConfig {
             designs,
             neurons: self.neuron_grid()?,
             spec: self.spec()?.clone(),
+            raster: self.raster_choice()?,
         })
     }
 
@@ -625,16 +676,30 @@ impl Experiment for ComparisonConfig {
                 let mut spec = prep.spec.clone();
                 spec.recurrent.neurons = n;
                 v.push(PointSpec {
-                    key: format!("cmp_s{i:03}_n{j:03}"),
+                    key: point_key(i, j),
                     cost_s: sim_s * super::spiking_half::cost_per_sim_s(&spec, &self.plant.kind),
                 });
             }
         }
+        if let Some((plan, i, j)) = prep.raster {
+            let mut spec = prep.spec.clone();
+            spec.recurrent.neurons = prep.neurons[j];
+            v.push(PointSpec {
+                key: plan.key(&point_key(i, j)),
+                cost_s: plan.sim_s(self.sim.warmup_s, self.control.dt_s)
+                    * super::spiking_half::cost_per_sim_s(&spec, &self.plant.kind),
+            });
+        }
         v
     }
 
-    fn compute(&self, prep: &ComparisonPrep, k: usize) -> Result<StoredComparison> {
-        let (i, j) = (k / prep.neurons.len(), k % prep.neurons.len());
+    fn compute(&self, prep: &ComparisonPrep, k: usize) -> Result<WithSpikes<StoredComparison>> {
+        let grid = self.sigmas.len() * prep.neurons.len();
+        let raster = prep.raster.filter(|_| k == grid);
+        let (i, j) = match raster {
+            Some((_, i, j)) => (i, j),
+            None => (k / prep.neurons.len(), k % prep.neurons.len()),
+        };
         let mut spec = prep.spec.clone();
         spec.recurrent.neurons = prep.neurons[j];
         let silencing = self.silencing.as_ref().map(|s| Silencing {
@@ -642,6 +707,20 @@ impl Experiment for ComparisonConfig {
             fraction: s.fraction,
             seed: s.seed,
         });
+        if let Some((plan, i, j)) = raster {
+            let run = RasterRun {
+                setup: &prep.setup,
+                design: &prep.designs[i],
+                spec: &spec,
+                noise_seed: noise_seed(self.seed, 0),
+                silencing,
+                of: &point_key(i, j),
+            };
+            return Ok(WithSpikes::Spikes(Box::new(super::raster::record(
+                &run, plan,
+            )?)));
+        }
+        // The raster is the raster point's; the runs themselves store none.
         let mut row = compare_point(
             &prep.setup,
             &prep.designs[i],
@@ -649,30 +728,38 @@ impl Experiment for ComparisonConfig {
             self.sigmas[i],
             noise_seed(self.seed, 0),
             silencing,
-            self.output.raster_window_s,
+            0.0,
         )?;
-        Ok(StoredComparison {
-            raster: row.raster.take(),
+        Ok(WithSpikes::Point(StoredComparison {
+            raster: row.raster.take().filter(|r| r.total() > 0),
             layer_sizes: row.layer_sizes,
             row,
-        })
+        }))
     }
 
     fn summarise(
         &self,
-        _: &ComparisonPrep,
-        points: Vec<StoredComparison>,
+        prep: &ComparisonPrep,
+        points: Vec<WithSpikes<StoredComparison>>,
         _: usize,
     ) -> Result<Vec<Comparison>> {
-        Ok(points
+        let (points, spikes) = super::raster::split(points, prep.raster.is_some())?;
+        let mut rows: Vec<Comparison> = points
             .into_iter()
             .map(|p| {
                 let mut row = p.row;
-                row.raster = p.raster;
+                // Points stored before the raster point existed kept a window each.
+                row.raster = None;
                 row.layer_sizes = p.layer_sizes;
                 row
             })
-            .collect())
+            .collect();
+        if let (Some((_, i, j)), Some(s)) = (prep.raster, spikes) {
+            let row = &mut rows[i * prep.neurons.len() + j];
+            row.raster = Some(s.spikes.clone());
+            row.spikes = Some(s);
+        }
+        Ok(rows)
     }
 
     fn write(&self, _: &ComparisonPrep, rows: &Vec<Comparison>, stage: &mut Stage) -> Result<()> {
@@ -726,25 +813,14 @@ fn write_folder(stage: &mut Stage, cfg: &ComparisonConfig, results: &[Comparison
     stage.text("comparison.csv", &csv)?;
     stage.json("network.json", cfg.spec()?)?;
 
-    // The raster of one run.
-    let want_sigma = cfg.output.raster_sigma.unwrap_or_else(|| {
-        cfg.sigmas
-            .iter()
-            .cloned()
-            .filter(|s| *s <= 1e-2 * (1.0 + 1e-9))
-            .fold(cfg.sigmas[0], f64::max)
-    });
-    let i_sigma = stats::nearest_by(&cfg.sigmas, |s| s.ln(), want_sigma.ln());
-    let ns = cfg.neuron_grid()?;
-    let want_n = cfg
-        .output
-        .raster_neurons
-        .map(|n| n as f64)
-        .unwrap_or_else(|| ns.iter().copied().max().unwrap_or(1) as f64);
-    let i_n = stats::nearest_by(&ns, |n| *n as f64, want_n);
-    let run = &results[i_sigma * ns.len() + i_n];
-    let empty = SpikeRecorder::new();
-    let raster = run.raster.as_ref().unwrap_or(&empty);
+    // The raster of one run: the raster point's spikes, on that run's row.
+    let Some((run, rec)) = results
+        .iter()
+        .find_map(|r| r.spikes.as_ref().map(|s| (r, s)))
+    else {
+        return Ok(());
+    };
+    let raster = &rec.spikes;
     let count = raster.times_s().len() as u64;
     let dir = stage.dir().to_path_buf();
     write_npy(&dir.join("raster_times_s.npy"), &[count], raster.times_s())?;
@@ -773,47 +849,28 @@ fn write_folder(stage: &mut Stage, cfg: &ComparisonConfig, results: &[Comparison
         "layer of each spike: 0 afferent, 1 recurrent, 2 motor",
     );
     // The same spikes in the standard spike file (crate::export::spikes).
-    let run_end = run
-        .fall_time_s_spiking
-        .unwrap_or(cfg.sim.warmup_s + cfg.sim.duration_s);
-    let t_stop = (cfg.sim.warmup_s + cfg.output.raster_window_s).min(run_end);
-    crate::export::spikes::write_spikes(
-        &dir.join(crate::export::spikes::SPIKES_FILE),
-        &crate::export::spikes::SpikeView::of_recorder(
-            raster,
-            cfg.sim.warmup_s,
-            t_stop.max(cfg.sim.warmup_s),
-            &LAYER_NAMES,
-            &run.layer_sizes,
-        ),
-    )?;
-    stage.record(crate::export::spikes::SPIKES_FILE);
-    let mut offset = 0;
-    let layers: Vec<serde_json::Value> = (0..3)
-        .map(|l| {
-            let v = serde_json::json!({
-                "index": l,
-                "name": LAYER_NAMES[l],
-                "neurons": run.layer_sizes[l],
-                "first_neuron": offset,
-            });
-            offset += run.layer_sizes[l];
-            v
-        })
-        .collect();
-    let meta = serde_json::json!({
+    super::raster::write_spike_file(stage, rec)?;
+    let run_meta = serde_json::json!({
         "sigma": run.sigma,
         "recurrent_neurons": run.neurons,
         "seed": run.seed,
-        "window_s": [cfg.sim.warmup_s, cfg.sim.warmup_s + cfg.output.raster_window_s],
-        "spikes": count,
+    });
+    let mut meta = super::raster::meta(rec, cfg.output.raster_window_s, run_meta);
+    let extra = serde_json::json!({
+        "sigma": run.sigma,
+        "recurrent_neurons": run.neurons,
+        "seed": run.seed,
+        "window_s": [rec.t_start_s, rec.t_stop_s],
         "files": {
             "times": "raster_times_s.npy (f64, s from the start of the run)",
             "neurons": "raster_neurons.npy (u32, global index; layer l holds [first_neuron, first_neuron + neurons))",
-            "layers": "raster_layers.npy (u8, 0 afferent, 1 recurrent, 2 motor)"
+            "layers": "raster_layers.npy (u8, 0 afferent, 1 recurrent, 2 motor)",
+            "spike_file": crate::export::spikes::SPIKES_FILE,
         },
-        "layers": layers,
     });
+    if let (Some(m), serde_json::Value::Object(e)) = (meta.as_object_mut(), extra) {
+        m.extend(e);
+    }
     stage.json("raster.json", &meta)?;
     if !cfg.output.no_figures {
         raster_figure(&dir, run, raster)?;

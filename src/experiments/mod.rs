@@ -7,6 +7,7 @@ pub mod balance;
 pub mod dispatch;
 pub mod fig_stats;
 pub mod figures;
+pub mod raster;
 pub mod report;
 pub mod run_folder;
 pub mod runner;

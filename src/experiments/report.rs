@@ -46,6 +46,9 @@ pub struct BalanceReport {
     /// Every run, for the writers.
     #[serde(skip)]
     pub sweep: Option<SweepOutput>,
+    /// The spiking half's raster run, for the writers (`raster.json` describes it).
+    #[serde(skip)]
+    pub spikes: Option<super::raster::RecordedSpikes>,
 }
 
 /// The spiking runs of a sweep, summarised like the rate runs.

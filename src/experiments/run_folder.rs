@@ -422,6 +422,14 @@ impl Stage {
         Ok(())
     }
 
+    /// Writes the standard spike file (`spikes.npz`, [`crate::export::spikes`]).
+    pub fn spikes(&mut self, view: &crate::export::spikes::SpikeView) -> Result<()> {
+        let name = crate::export::spikes::SPIKES_FILE;
+        crate::export::spikes::write_spikes(&self.dir.join(name), view)?;
+        self.record(name);
+        Ok(())
+    }
+
     /// Lists an array written into [`Stage::dir`] by other code.
     pub fn push_array(&mut self, name: &str, dtype: &'static str, shape: &[u64], what: &str) {
         self.arrays.push(ArrayEntry {

@@ -27,10 +27,22 @@
 //! motor_resolution = 5.0
 //! pools_per_recurrent = 0.25 # pool units per sign per recurrent neuron; 0: the spec's sizes
 //! [plant] / [control] / [sim]  # as in a comparison
+//! [output]
+//! raster = "window"          # or "all" or "none" (super::raster)
+//! raster_window_s = 2.0
+//! raster_rule = "inverse_n"  # the raster run: rule label (default: the first rule),
+//! raster_neurons = 100       # N (nearest of the rule's grid; default: its median N),
+//! raster_seed = 0            # seed index (default 0)
 //! ```
+//!
+//! The raster (`spikes.npz`, `raster.json`) is of one (rule, N, seed) run, recorded by a point
+//! of its own ([`super::raster`]), so the run's own wall time and heap are measured without
+//! stored spikes. The default N is the median of the grid rather than the largest, which can
+//! cost hours and fill the file.
 
 use super::compare::{compare_point, ComparisonConfig};
 use super::mix_seed;
+use super::raster::{RasterChoice, RasterMode, RasterPlan, RasterRun, RecordedSpikes, WithSpikes};
 use super::run_folder::Stage;
 use super::runner::{Experiment, PointSpec};
 use super::study::{
@@ -115,11 +127,38 @@ pub struct RuleSection {
 }
 
 /// What to write.
-#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct StudyOutput {
     #[serde(default)]
     pub no_figures: bool,
+    /// "window" (default), "all" or "none" ([`super::raster`]).
+    #[serde(default)]
+    pub raster: RasterMode,
+    #[serde(default = "super::raster::default_window_s")]
+    pub raster_window_s: f64,
+    /// Label of the raster run's rule (default: the first rule).
+    #[serde(default)]
+    pub raster_rule: Option<String>,
+    /// N of the raster run (nearest of the rule's grid; default: its median).
+    #[serde(default)]
+    pub raster_neurons: Option<i64>,
+    /// Seed index of the raster run (default 0).
+    #[serde(default)]
+    pub raster_seed: Option<i64>,
+}
+
+impl Default for StudyOutput {
+    fn default() -> Self {
+        StudyOutput {
+            no_figures: false,
+            raster: RasterMode::default(),
+            raster_window_s: super::raster::default_window_s(),
+            raster_rule: None,
+            raster_neurons: None,
+            raster_seed: None,
+        }
+    }
 }
 
 impl RuleSection {
@@ -286,7 +325,76 @@ impl ScalingConfig {
                 self.spec_for(r, n as usize, 0)?.validate()?;
             }
         }
-        Ok(())
+        self.raster_choice().map(|_| ())
+    }
+
+    /// The raster's plan and (rule, N index, seed index), or None (module docs).
+    pub fn raster_choice(&self) -> Result<RasterChoice<(usize, usize, usize)>> {
+        let o = &self.output;
+        super::raster::check_window("output.raster_window_s", o.raster_window_s)?;
+        let r = match &o.raster_rule {
+            None => 0,
+            Some(label) => self
+                .rules
+                .iter()
+                .position(|rule| rule.label() == label)
+                .ok_or_else(|| {
+                    SpindleError::invalid(
+                        "output.raster_rule",
+                        label,
+                        format!(
+                            "names no rule; the rules are {}",
+                            self.rules
+                                .iter()
+                                .map(|r| r.label())
+                                .collect::<Vec<_>>()
+                                .join(", ")
+                        ),
+                    )
+                })?,
+        };
+        let max = self.rules[r].max_neurons.unwrap_or(i64::MAX);
+        let mut run: Vec<usize> = (0..self.neurons.len())
+            .filter(|&i| self.neurons[i] <= max)
+            .collect();
+        if run.is_empty() {
+            return Err(SpindleError::invalid(
+                "output.raster_rule",
+                self.rules[r].label(),
+                "this rule runs no N of the grid (max_neurons)",
+            ));
+        }
+        run.sort_by_key(|&i| self.neurons[i]);
+        let i = match o.raster_neurons {
+            None => run[(run.len() - 1) / 2],
+            Some(n) if n >= 1 => {
+                let ns: Vec<f64> = run.iter().map(|&i| self.neurons[i] as f64).collect();
+                run[super::raster::nearest_log(&ns, n as f64)]
+            }
+            Some(n) => {
+                return Err(SpindleError::invalid(
+                    "output.raster_neurons",
+                    n,
+                    "must be a whole number ≥ 1",
+                ))
+            }
+        };
+        let seeds = self.seeds_at(i);
+        let j = o.raster_seed.unwrap_or(0);
+        if j < 0 || j as usize >= seeds {
+            return Err(SpindleError::invalid(
+                "output.raster_seed",
+                j,
+                format!("N = {} runs seed indices 0..{seeds}", self.neurons[i]),
+            ));
+        }
+        Ok(RasterPlan::new(
+            o.raster,
+            o.raster_window_s,
+            self.sim.duration_s,
+            self.control.dt_s,
+        )
+        .map(|plan| (plan, (r, i, j as usize))))
     }
 
     /// The balance-experiment view of the shared sections (plant file and network as
@@ -355,6 +463,10 @@ impl ScalingConfig {
             c.fit_ranges = all_n();
         })
     }
+}
+
+fn point_key((r, i, j): (usize, usize, usize)) -> String {
+    format!("r{r}_n{i:02}_s{j:03}")
 }
 
 /// One finished (rule, N, seed) point.
@@ -524,6 +636,8 @@ pub struct ScalingOutput {
     pub fits: Vec<ScalingFit>,
     pub computed: usize,
     pub wall_s: f64,
+    /// The raster point's spikes (None: no raster).
+    pub spikes: Option<RecordedSpikes>,
 }
 
 fn usable(p: &ScalingPoint, key: &str) -> bool {
@@ -625,7 +739,7 @@ pub fn fit_all(cfg: &ScalingConfig, points: &[ScalingPoint]) -> Vec<ScalingFit> 
 }
 
 impl Experiment for ScalingConfig {
-    type Point = ScalingPoint;
+    type Point = WithSpikes<ScalingPoint>;
     type Prepared = StudyPrep;
     type Output = ScalingOutput;
 
@@ -652,23 +766,53 @@ impl Experiment for ScalingConfig {
     }
     fn points(&self, _: &StudyPrep) -> Vec<PointSpec> {
         let sim_s = self.sim.warmup_s + self.sim.duration_s;
+        let cost = |(r, i, _): (usize, usize, usize), sim_s: f64| {
+            self.spec_for(r, self.neurons[i] as usize, 0)
+                .map_or(1.0, |s| {
+                    sim_s * super::spiking_half::cost_per_sim_s(&s, &self.plant.kind)
+                })
+        };
+        let raster = self
+            .raster_choice()
+            .ok()
+            .flatten()
+            .map(|(plan, at)| PointSpec {
+                key: plan.key(&point_key(at)),
+                cost_s: cost(at, plan.sim_s(self.sim.warmup_s, self.control.dt_s)),
+            });
         self.points()
             .into_iter()
-            .map(|(r, i, j)| PointSpec {
-                key: format!("r{r}_n{i:02}_s{j:03}"),
-                cost_s: self
-                    .spec_for(r, self.neurons[i] as usize, 0)
-                    .map_or(1.0, |s| {
-                        sim_s * super::spiking_half::cost_per_sim_s(&s, &self.plant.kind)
-                    }),
+            .map(|at| PointSpec {
+                key: point_key(at),
+                cost_s: cost(at, sim_s),
             })
+            .chain(raster)
             .collect()
     }
-    fn compute(&self, prep: &StudyPrep, k: usize) -> Result<ScalingPoint> {
-        let at = self.points()[k];
-        run_point(self, &prep.setup, &prep.design, at)
+    fn compute(&self, prep: &StudyPrep, k: usize) -> Result<WithSpikes<ScalingPoint>> {
+        let points = self.points();
+        if let Some(&at) = points.get(k) {
+            return run_point(self, &prep.setup, &prep.design, at).map(WithSpikes::Point);
+        }
+        let (plan, (r, i, j)) = self
+            .raster_choice()?
+            .ok_or_else(|| SpindleError::Usage(format!("no point {k} in this study")))?;
+        let spec = self.spec_for(r, self.neurons[i] as usize, j)?;
+        let run = RasterRun {
+            setup: &prep.setup,
+            design: &prep.design,
+            spec: &spec,
+            noise_seed: self.noise_seed(j),
+            silencing: None,
+            of: &point_key((r, i, j)),
+        };
+        super::raster::record(&run, plan).map(|s| WithSpikes::Spikes(Box::new(s)))
     }
-    fn describe(&self, p: &ScalingPoint) -> Option<String> {
+    fn describe(&self, p: &WithSpikes<ScalingPoint>) -> Option<String> {
+        let p = match p {
+            WithSpikes::Point(p) => p,
+            WithSpikes::Spikes(s) => return Some(raster_line(s)),
+        };
         Some(format!(
             "  {} N = {}, seed {}: Δθ {:.3e}°, {:.2} Hz/neuron, {:.3} wall s/sim s, {:.1} MB{}",
             p.scaling,
@@ -684,10 +828,13 @@ impl Experiment for ScalingConfig {
     fn summarise(
         &self,
         prep: &StudyPrep,
-        points: Vec<ScalingPoint>,
+        points: Vec<WithSpikes<ScalingPoint>>,
         computed: usize,
     ) -> Result<ScalingOutput> {
+        let with_raster = self.raster_choice()?.is_some();
+        let (points, spikes) = super::raster::split(points, with_raster)?;
         Ok(ScalingOutput {
+            spikes,
             rows: summarise(self, &points),
             fits: fit_all(self, &points),
             points,
@@ -775,6 +922,17 @@ fn write_folder(stage: &mut Stage, cfg: &ScalingConfig, out: &ScalingOutput) -> 
         );
     }
     stage.text("runs.csv", &runs)?;
+    if let (Some(rec), Some((_, (r, i, j)))) = (&out.spikes, cfg.raster_choice()?) {
+        let run = serde_json::json!({
+            "point": point_key((r, i, j)),
+            "rule": cfg.rules[r].label(),
+            "neurons": cfg.neurons[i],
+            "seed_index": j,
+            "seed": cfg.noise_seed(j).to_string(),
+            "sigma": cfg.sigma,
+        });
+        super::raster::write(stage, rec, cfg.output.raster_window_s, run)?;
+    }
     // Arrays [rule, N] of the means, plus the grid.
     let (nr, nn) = (cfg.rules.len(), cfg.neurons.len());
     let neurons: Vec<f64> = cfg.neurons.iter().map(|&n| n as f64).collect();
@@ -918,6 +1076,18 @@ fn figure(dir: &Path, cfg: &ScalingConfig, out: &ScalingOutput) -> Result<()> {
     Ok(())
 }
 
+/// The progress line of a raster point.
+pub fn raster_line(s: &RecordedSpikes) -> String {
+    format!(
+        "  raster of {}: {} spikes in [{}, {}] s{}",
+        s.raster_of,
+        s.spikes.total(),
+        s.t_start_s,
+        s.t_stop_s,
+        if s.truncated { ", truncated" } else { "" }
+    )
+}
+
 /// The human-readable summary (also what the CLI prints).
 pub fn summary_text(cfg: &ScalingConfig, out: &ScalingOutput) -> String {
     let mut s = String::new();
@@ -989,6 +1159,8 @@ pub fn summary_text(cfg: &ScalingConfig, out: &ScalingOutput) -> String {
             }
         }
     }
-    write_tally(&mut s, out.computed, out.points.len(), out.wall_s);
+    // The raster point is a point too.
+    let total = out.points.len() + usize::from(out.spikes.is_some());
+    write_tally(&mut s, out.computed, total, out.wall_s);
     s
 }

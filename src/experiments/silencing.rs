@@ -21,13 +21,23 @@
 //! fractions = [0.0, 0.5, 0.95]
 //! at_s = 20.0               # from the start of the run, warm-up included; > warm-up
 //! [plant] / [control] / [sim]   # as in a comparison
+//! [output]
+//! raster = "window"          # or "all" or "none" (super::raster)
+//! raster_window_s = 2.0
+//! raster_fraction = 0.5      # the raster run: nearest fraction (default: nearest 0.5)
+//! raster_seed = 0            # seed index (default 0)
 //! ```
+//!
+//! The raster (`spikes.npz`, `raster.json`) is of one (fraction, seed) run, recorded by a
+//! point of its own ([`super::raster`]) with the same silenced set at the same instant. The
+//! default window (2 s after the warm-up) usually ends before `at_s`; `raster = "all"` shows
+//! the silencing.
 
 use super::compare::ComparisonConfig;
 use super::mix_seed;
+use super::raster::{RasterChoice, RasterMode, RasterPlan, RasterRun, RecordedSpikes, WithSpikes};
 use super::run_folder::Stage;
 use super::runner::{Experiment, PointSpec};
-use super::scaling::StudyOutput;
 use super::study::{
     load_study, parse_study, resolved, run_study, study_experiment, study_identity, write_array,
     write_tally, Shared, Study, StudyPrep,
@@ -39,7 +49,7 @@ use crate::control::lqg::LqgDesign;
 use crate::error::{Result, SpindleError};
 use crate::export::figures::{save, Figure, Legend, Panel, Series, Style};
 use crate::network::compile::{compile_controller, LAYER_RECURRENT};
-use crate::network::controller::{SpikingController, SpikingOptions};
+use crate::network::controller::{Silencing, SpikingController, SpikingOptions};
 use crate::network::spec::NetworkSpec;
 use crate::plants::Plant;
 use crate::record::TraceRecorder;
@@ -77,9 +87,40 @@ pub struct SilencingConfig {
     pub control: ControlSection,
     pub sim: SimSection,
     #[serde(default)]
-    pub output: StudyOutput,
+    pub output: SilencingOutputSection,
     #[serde(skip)]
     pub base: Option<ComparisonConfig>,
+}
+
+/// What to write.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SilencingOutputSection {
+    #[serde(default)]
+    pub no_figures: bool,
+    /// "window" (default), "all" or "none" ([`super::raster`]).
+    #[serde(default)]
+    pub raster: RasterMode,
+    #[serde(default = "super::raster::default_window_s")]
+    pub raster_window_s: f64,
+    /// Fraction of the raster run (nearest of `fractions`; default: nearest 0.5).
+    #[serde(default)]
+    pub raster_fraction: Option<f64>,
+    /// Seed index of the raster run (default 0).
+    #[serde(default)]
+    pub raster_seed: Option<i64>,
+}
+
+impl Default for SilencingOutputSection {
+    fn default() -> Self {
+        SilencingOutputSection {
+            no_figures: false,
+            raster: RasterMode::default(),
+            raster_window_s: super::raster::default_window_s(),
+            raster_fraction: None,
+            raster_seed: None,
+        }
+    }
 }
 
 /// Parses and validates silencing TOML; paths resolve against `base_dir`.
@@ -164,7 +205,38 @@ impl SilencingConfig {
                 ),
             ));
         }
-        self.spec_for(0)?.validate()
+        self.spec_for(0)?.validate()?;
+        self.raster_choice().map(|_| ())
+    }
+
+    /// The raster's plan and (fraction index, seed index), or None (module docs).
+    pub fn raster_choice(&self) -> Result<RasterChoice<(usize, usize)>> {
+        let o = &self.output;
+        super::raster::check_window("output.raster_window_s", o.raster_window_s)?;
+        let want = o.raster_fraction.unwrap_or(0.5);
+        if !(0.0..=1.0).contains(&want) {
+            return Err(SpindleError::invalid(
+                "output.raster_fraction",
+                want,
+                "must lie in [0, 1]",
+            ));
+        }
+        let f = stats::nearest_by(&self.fractions, |v| *v, want);
+        let j = o.raster_seed.unwrap_or(0);
+        if j < 0 || j >= self.seeds {
+            return Err(SpindleError::invalid(
+                "output.raster_seed",
+                j,
+                format!("the study runs seed indices 0..{} (seeds)", self.seeds),
+            ));
+        }
+        Ok(RasterPlan::new(
+            o.raster,
+            o.raster_window_s,
+            self.sim.duration_s,
+            self.control.dt_s,
+        )
+        .map(|plan| (plan, (f, j as usize))))
     }
 
     /// The balance-experiment view of the shared sections (plant file and network as
@@ -189,9 +261,13 @@ impl SilencingConfig {
     /// options, the name and the description are left out.
     pub fn identity(&self) -> Result<serde_json::Value> {
         study_identity(self, self.base()?, |c| {
-            c.output = StudyOutput::default();
+            c.output = SilencingOutputSection::default();
         })
     }
+}
+
+fn point_key((f, j): (usize, usize)) -> String {
+    format!("f{f:02}_s{j:03}")
 }
 
 /// One (fraction, seed) run.
@@ -423,6 +499,8 @@ pub struct SilencingRow {
 
 /// The study's results.
 pub struct SilencingOutput {
+    /// The raster point's spikes (None: no raster).
+    pub spikes: Option<RecordedSpikes>,
     pub points: Vec<SilencingPoint>,
     pub rows: Vec<SilencingRow>,
     /// Largest fraction at which every seed stayed upright (None if even the smallest fell).
@@ -495,7 +573,7 @@ impl SilencingConfig {
 }
 
 impl Experiment for SilencingConfig {
-    type Point = SilencingPoint;
+    type Point = WithSpikes<SilencingPoint>;
     type Prepared = StudyPrep;
     type Output = SilencingOutput;
 
@@ -525,19 +603,52 @@ impl Experiment for SilencingConfig {
         let cost = self.spec_for(0).map_or(1.0, |s| {
             sim_s * super::spiking_half::cost_per_sim_s(&s, &self.plant.kind)
         });
+        let raster = self
+            .raster_choice()
+            .ok()
+            .flatten()
+            .map(|(plan, at)| PointSpec {
+                key: plan.key(&point_key(at)),
+                cost_s: cost * plan.sim_s(self.sim.warmup_s, self.control.dt_s) / sim_s.max(1e-9),
+            });
         SilencingConfig::points(self)
             .into_iter()
-            .map(|(f, j)| PointSpec {
-                key: format!("f{f:02}_s{j:03}"),
+            .map(|at| PointSpec {
+                key: point_key(at),
                 cost_s: cost,
             })
+            .chain(raster)
             .collect()
     }
-    fn compute(&self, prep: &StudyPrep, k: usize) -> Result<SilencingPoint> {
-        let (f, j) = SilencingConfig::points(self)[k];
-        silencing_point(self, &prep.setup, &prep.design, f, j).map(|(p, _)| p)
+    fn compute(&self, prep: &StudyPrep, k: usize) -> Result<WithSpikes<SilencingPoint>> {
+        if let Some(&(f, j)) = SilencingConfig::points(self).get(k) {
+            return silencing_point(self, &prep.setup, &prep.design, f, j)
+                .map(|(p, _)| WithSpikes::Point(p));
+        }
+        let (plan, (f, j)) = self
+            .raster_choice()?
+            .ok_or_else(|| SpindleError::Usage(format!("no point {k} in this study")))?;
+        let spec = self.spec_for(j)?;
+        let run = RasterRun {
+            setup: &prep.setup,
+            design: &prep.design,
+            spec: &spec,
+            noise_seed: mix_seed(self.seed, 0, j as u64),
+            // The silenced set and instant of the run's own point (see `silencing_point`).
+            silencing: Some(Silencing {
+                at_s: self.at_s,
+                fraction: self.fractions[f],
+                seed: mix_seed(self.seed, 2, j as u64),
+            }),
+            of: &point_key((f, j)),
+        };
+        super::raster::record(&run, plan).map(|s| WithSpikes::Spikes(Box::new(s)))
     }
-    fn describe(&self, p: &SilencingPoint) -> Option<String> {
+    fn describe(&self, p: &WithSpikes<SilencingPoint>) -> Option<String> {
+        let p = match p {
+            WithSpikes::Point(p) => p,
+            WithSpikes::Spikes(s) => return Some(super::scaling::raster_line(s)),
+        };
         Some(format!(
             "  {:.0} % silenced, seed {}: {}, survivors {:.2} → {:.2} Hz",
             100.0 * p.fraction,
@@ -550,9 +661,11 @@ impl Experiment for SilencingConfig {
     fn summarise(
         &self,
         prep: &StudyPrep,
-        points: Vec<SilencingPoint>,
+        points: Vec<WithSpikes<SilencingPoint>>,
         computed: usize,
     ) -> Result<SilencingOutput> {
+        let with_raster = self.raster_choice()?.is_some();
+        let (points, spikes) = super::raster::split(points, with_raster)?;
         let rows = summarise(self, &points);
         // Fractions in increasing order for the two headline numbers.
         let mut by_fraction: Vec<&SilencingRow> = rows.iter().collect();
@@ -568,6 +681,7 @@ impl Experiment for SilencingConfig {
             .map(|r| r.fraction)
             .next_back();
         Ok(SilencingOutput {
+            spikes,
             points,
             rows,
             largest_upright_fraction,
@@ -595,6 +709,18 @@ fn write_folder(stage: &mut Stage, cfg: &SilencingConfig, out: &SilencingOutput)
     let dir = dir_buf.as_path();
     stage.json("summary.json", &out.rows)?;
     stage.json("runs.json", &out.points)?;
+    if let (Some(rec), Some((_, (f, j)))) = (&out.spikes, cfg.raster_choice()?) {
+        let run = serde_json::json!({
+            "point": point_key((f, j)),
+            "fraction": cfg.fractions[f],
+            "seed_index": j,
+            "seed": mix_seed(cfg.seed, 0, j as u64).to_string(),
+            "at_s": cfg.at_s,
+            "neurons": cfg.neurons,
+            "sigma": cfg.sigma,
+        });
+        super::raster::write(stage, rec, cfg.output.raster_window_s, run)?;
+    }
     let report = serde_json::json!({
         "experiment": cfg.name,
         "neurons": cfg.neurons,
@@ -852,6 +978,8 @@ pub fn summary_text(cfg: &SilencingConfig, out: &SilencingOutput) -> String {
     if let Some(f) = out.first_fall_fraction {
         let _ = writeln!(s, "first fraction with a fall: {:.0} %", 100.0 * f);
     }
-    write_tally(&mut s, out.computed, out.points.len(), out.wall_s);
+    // The raster point is a point too.
+    let total = out.points.len() + usize::from(out.spikes.is_some());
+    write_tally(&mut s, out.computed, total, out.wall_s);
     s
 }

@@ -3,6 +3,7 @@
 //! same noise (the noise stream depends on the seed index only, σ scales it), summarised per
 //! σ in the same rows as the rate runs.
 
+use super::raster::{RasterPlan, RasterRun, RecordedSpikes};
 use super::sweep::{aggregate, run_point_with, RunResult, Setup, SigmaRow};
 use crate::config::ExperimentConfig;
 use crate::control::lqg::LqgDesign;
@@ -60,6 +61,60 @@ pub fn points(cfg: &ExperimentConfig) -> Vec<(usize, usize)> {
         .filter(|(i, s)| i % sp.sigma_stride as usize == 0 && **s <= max)
         .flat_map(|(i, _)| (0..sp.seeds as usize).map(move |k| (i, k)))
         .collect()
+}
+
+/// The raster of the spiking half (module [`super::raster`]): its plan and the (σ index,
+/// seed index) of the run it records, or None (no `[spiking]`, or `raster = "none"`).
+///
+/// Default run: the spiking half's median σ (the lower of the two middle ones), seed 0; a
+/// representative operating point, neither the quietest nor the noisiest run.
+/// `[output] raster_sigma` picks the nearest σ of the spiking half, `raster_seed` the seed.
+pub fn raster_choice(cfg: &ExperimentConfig) -> Option<(RasterPlan, usize, usize)> {
+    let o = &cfg.output;
+    let plan = RasterPlan::new(
+        o.raster.unwrap_or_default(),
+        o.raster_window_s
+            .unwrap_or_else(super::raster::default_window_s),
+        cfg.sim.duration_s,
+        cfg.control.dt_s,
+    )?;
+    let grid = cfg.sigma_grid();
+    let mut indices: Vec<usize> = points(cfg).into_iter().map(|(i, _)| i).collect();
+    indices.dedup();
+    let sigmas: Vec<f64> = indices.iter().map(|&i| grid[i]).collect();
+    let at = match o.raster_sigma {
+        Some(want) => super::raster::nearest_log(&sigmas, want),
+        None => sigmas.len().saturating_sub(1) / 2,
+    };
+    Some((plan, *indices.get(at)?, o.raster_seed.unwrap_or(0) as usize))
+}
+
+/// The key of spiking point (σ index `i`, seed index `j`).
+pub fn point_key(i: usize, j: usize) -> String {
+    format!("spiking_s{i:03}_r{j:03}")
+}
+
+/// Reruns spiking point (`i`, `j`) storing its spikes for `plan`.
+pub fn record_raster(
+    cfg: &ExperimentConfig,
+    setup: &Setup,
+    design: &LqgDesign,
+    spec: &NetworkSpec,
+    (i, j): (usize, usize),
+    plan: RasterPlan,
+) -> Result<RecordedSpikes> {
+    let key = point_key(i, j);
+    super::raster::record(
+        &RasterRun {
+            setup,
+            design,
+            spec,
+            noise_seed: super::sweep::noise_seed(cfg.sweep.seed, j),
+            silencing: None,
+            of: &key,
+        },
+        plan,
+    )
 }
 
 /// Runs one spiking point on exactly the rate point's noise.
