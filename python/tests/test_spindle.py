@@ -105,6 +105,21 @@ def test_load_balance_sweep_arrays_from_manifest(root, tmp_path, quick_config):
     assert len(run.summary) == 2 and run.spikes is None
 
 
+def test_load_reads_the_raster_of_a_sweeps_spiking_half(root, tmp_path):
+    import tomllib
+
+    cfg = tomllib.loads((root / "experiments" / "fig2_cip_quick.toml").read_text())
+    cfg["sweep"].update(sigma_min=1e-3, sigma_max=1e-2, per_decade=1, seeds=1)
+    cfg["sim"].update(warmup_s=1.0, duration_s=2.0)
+    cfg["output"].update(no_figures=True, raster="all")
+    cfg["spiking"] = {"network": "small", "seeds": 1}
+    run = spindle.run(cfg, out=tmp_path / "sweep_raster", threads=2)
+    s = spindle.load(run.folder).spikes
+    assert s is not None and (s["t_start"], s["t_stop"]) == (1.0, 3.0)
+    meta = json.loads((run.folder / "raster.json").read_text())
+    assert run.spike_counts() == meta["run_spikes_per_layer"]
+
+
 def test_compile_network_arrays():
     net = spindle.compile_network("cip", "small", sigma=1e-2)
     sizes = net["layer_sizes"]
