@@ -67,6 +67,8 @@ fn every_shipped_experiment_runs_shortened() {
         if let Some(sp) = cfg.spiking.as_mut() {
             sp.seeds = 1;
             sp.sigma_max = Some(cfg.sweep.sigma_min);
+            // Its raster point too, over a short window: it reruns a spiking run.
+            cfg.output.raster_window_s = Some(0.1);
         }
         cfg.validate().unwrap();
         let report = balance::run(&cfg, None, &|| {}).unwrap();
