@@ -65,6 +65,11 @@ pub enum SpindleError {
     #[error("ODE integrator step size fell below {h_min:e} s at t = {time} s")]
     StepSizeTooSmall { time: f64, h_min: f64 },
 
+    /// The spike engine fired more spikes at one instant than its guard allows: the run's
+    /// voltages diverged (a property of that run, not of its inputs).
+    #[error("engine runaway at t = {} s: {detail}", short_time(.time_s))]
+    EngineRunaway { time_s: f64, detail: String },
+
     /// Reading or writing a file failed.
     #[error("I/O error on {path}: {source}")]
     Io {
@@ -100,6 +105,11 @@ pub fn clip(text: &str) -> String {
     format!("{head}… ({} more characters)", n - CLIP_CHARS)
 }
 
+/// A time for a message: to the µs, without trailing zeros (4.31, not 4.310000000000001).
+fn short_time(t: &f64) -> f64 {
+    (t * 1e6).round() / 1e6
+}
+
 /// Result alias used across the crate.
 pub type Result<T> = std::result::Result<T, SpindleError>;
 
@@ -114,6 +124,22 @@ impl SpindleError {
             field: clip(&field.into()),
             value: clip(&value.to_string()),
             reason: reason.into(),
+        }
+    }
+
+    /// The reason, if this is a failure of a simulation itself (the run diverged: an engine
+    /// runaway, the integrator's step size collapsing), which the experiments record as that
+    /// run's result; `None` for failures of the inputs, the usage or the disk, which must
+    /// stop a run. The whole message is the reason, context included.
+    pub fn simulation_failure(&self) -> Option<String> {
+        match self {
+            SpindleError::EngineRunaway { .. } | SpindleError::StepSizeTooSmall { .. } => {
+                Some(self.to_string())
+            }
+            SpindleError::Context { source, .. } => {
+                source.simulation_failure().map(|_| self.to_string())
+            }
+            _ => None,
         }
     }
 

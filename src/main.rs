@@ -271,6 +271,11 @@ fn run_experiment(
             dir.display(),
             done.missing.len()
         );
+        // A shard's own failed points, so they are seen before the merge.
+        print!(
+            "{}",
+            spindle::experiments::runner::failure_warning(&done.failed, done.points_total)
+        );
     }
     Ok(())
 }

@@ -109,6 +109,7 @@ fn the_spiking_half_and_comparisons_use_the_same_streams() {
         seeds: 1,
         sigma_stride: 1,
         sigma_max: None,
+        diagnostics: None,
         spec: Some(spindle::network::spec::NetworkSpec::shipped("small").unwrap()),
     });
     let mut shifted = cfg.clone();

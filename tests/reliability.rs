@@ -413,18 +413,27 @@ fn small_defects() {
     // An orphan temporary file of a killed write is cleaned on the next run.
     let orphan = d.join("c/.raster_times_s.npy.tmp-999999");
     std::fs::write(&orphan, "half").unwrap();
-    std::fs::write(d.join("c/points/.cmp_s000_n000.cbor.tmp-999999"), "half").unwrap();
+    std::fs::write(
+        d.join("c/points/.cmp_s000_n000_r000.cbor.tmp-999999"),
+        "half",
+    )
+    .unwrap();
     ok(&spindle(&["run", "experiments/cmp.toml", "--out", "c"], &d));
-    assert!(!orphan.exists() && !d.join("c/points/.cmp_s000_n000.cbor.tmp-999999").exists());
+    assert!(
+        !orphan.exists()
+            && !d
+                .join("c/points/.cmp_s000_n000_r000.cbor.tmp-999999")
+                .exists()
+    );
     // A point changed by hand is an error naming it, not silently used.
-    let point = d.join("c/points/cmp_s000_n000.cbor");
+    let point = d.join("c/points/cmp_s000_n000_r000.cbor");
     let mut bytes = std::fs::read(&point).unwrap();
     bytes.truncate(bytes.len() / 2);
     std::fs::write(&point, bytes).unwrap();
     std::fs::remove_file(d.join("c/manifest.json")).unwrap();
     refused(
         &spindle(&["run", "experiments/cmp.toml", "--out", "c"], &d),
-        "cmp_s000_n000",
+        "cmp_s000_n000_r000",
     );
     // A 10 MB value is not echoed back whole.
     let huge = sweep("huge", "").replace(

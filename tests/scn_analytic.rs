@@ -400,8 +400,14 @@ fn a_jump_that_does_not_reset_is_reported_as_runaway() {
     .unwrap();
     let mut sim = EventSim::new(net, DVector::zeros(1), EventOptions::default()).unwrap();
     sim.set_input(DVector::from_element(1, 1.0)).unwrap();
-    let e = sim.advance(1.0, None).expect_err("runaway").to_string();
-    assert!(e.contains("runaway"), "{e}");
+    let err = sim.advance(1.0, None).expect_err("runaway");
+    // A failure of this run, which an experiment records as the run's result.
+    assert!(err.simulation_failure().is_some(), "{err}");
+    let e = err.to_string();
+    assert!(
+        e.starts_with("engine runaway at t = 0.5 s: 1040 spikes"),
+        "{e}"
+    );
     // It got there at t = 0.5 s (to the tolerance) and fired the allowed number of spikes.
     assert!((sim.t_s() - 0.5).abs() < 1e-12);
     assert_eq!(sim.stats().spikes, 16 + 1024);

@@ -91,8 +91,9 @@ fn a_sweep_with_its_spiking_half_shards_and_merges() {
 
 #[test]
 fn a_comparison_shards_and_merges() {
+    // Two seeds per (σ, N): the seed index is part of every point's key.
     let text = shipped("cip_spiking_vs_rate_quick.toml")
-        .replace("neurons = [200, 1000]", "neurons = [50, 100]")
+        .replace("neurons = [200, 1000]", "neurons = [50]\nseeds = 2")
         .replace("duration_s = 30.0", "duration_s = 3.0")
         .replace("warmup_s = 5.0", "warmup_s = 1.0")
         .replace(

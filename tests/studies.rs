@@ -158,6 +158,7 @@ fn fitted_slope_of_an_exact_power_law_is_its_exponent() {
         wall_s_spiking: 1.0,
         wall_s_rate: 1.0,
         heap_peak_mb: 0.01 * n as f64,
+        failure: Default::default(),
     };
     let points: Vec<ScalingPoint> = [25usize, 100, 400]
         .iter()

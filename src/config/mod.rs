@@ -134,6 +134,9 @@ pub struct SpikingSection {
     pub sigma_stride: u32,
     #[serde(default)]
     pub sigma_max: Option<f64>,
+    /// Test aid: spiking runs that fail on purpose ([`crate::experiments::diagnostics`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub diagnostics: Option<crate::experiments::diagnostics::Diagnostics>,
     /// The spec the `network` reference resolved to when the config was loaded (`neurons`
     /// not yet applied: [`SpikingSection::network_spec`] does that).
     #[serde(skip)]
@@ -433,6 +436,9 @@ impl ExperimentConfig {
             }
             if let Some(m) = sp.sigma_max {
                 finite_positive("spiking.sigma_max", m)?;
+            }
+            if let Some(d) = &sp.diagnostics {
+                d.validate("spiking.diagnostics")?;
             }
         }
         let w = &self.sweep;

@@ -3,8 +3,8 @@
 //! when complete.
 
 use super::run_folder::Stage;
-use super::runner::{self, Experiment, PointSpec, Progress, RunOptions, Shard};
-use super::sweep::{run_point, RunResult, Setup, SigmaRow, SweepOutput};
+use super::runner::{self, Experiment, Failure, PointSpec, Progress, RunOptions, Shard};
+use super::sweep::{noise_seed, run_point, RunResult, Setup, SigmaRow, SweepOutput};
 use crate::analysis::psd::welch;
 use crate::config::{ExperimentConfig, Kind};
 use crate::control::lqg::LqgDesign;
@@ -150,6 +150,22 @@ impl Experiment for Sweep<'_> {
         )
     }
 
+    fn failed(&self, prep: &SweepPrep, k: usize, failure: Failure) -> RunResult {
+        let seeds = self.cfg.sweep.seeds as usize;
+        let n_rate = prep.rate_points(self.cfg);
+        let (i, j) = if k < n_rate {
+            (k / seeds, k % seeds)
+        } else {
+            prep.spiking[k - n_rate]
+        };
+        let seed = noise_seed(self.cfg.sweep.seed, j);
+        RunResult::failed(i, j, prep.sigmas[i], seed, failure)
+    }
+
+    fn failure_of<'p>(&self, point: &'p RunResult) -> &'p Failure {
+        &point.failure
+    }
+
     fn summarise(
         &self,
         prep: &SweepPrep,
@@ -238,7 +254,7 @@ fn report(cfg: &ExperimentConfig, setup: &Setup, sweep: &SweepOutput) -> Result<
     let example_runs: Vec<&RunResult> = sweep
         .runs
         .iter()
-        .filter(|r| r.sigma_index == example_index && !r.fell)
+        .filter(|r| r.sigma_index == example_index && r.upright())
         .collect();
     let segment_s = cfg.output.psd_segment_s.unwrap_or(10.0);
     let fs = 1.0 / cfg.control.dt_s;
@@ -321,12 +337,12 @@ fn rows_csv(rows: &[SigmaRow]) -> String {
         "sigma,runs,rmsd_deg_mean,rmsd_deg_sd,rmsd_target_deg_mean,rmsd_target_deg_sd,\
          proportion_outside_mean,proportion_outside_sd,left_limit_fraction,fell_fraction,\
          max_torque_nm,max_limit_joint_deg_mean,saturated_fraction_mean,\
-         estimation_error_theta_deg_mean,proportion_outside_prefall_mean\n",
+         estimation_error_theta_deg_mean,proportion_outside_prefall_mean,failed_fraction\n",
     );
     for r in rows {
         let _ = writeln!(
             csv,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             r.sigma,
             r.runs,
             r.rmsd_deg_mean,
@@ -341,7 +357,8 @@ fn rows_csv(rows: &[SigmaRow]) -> String {
             r.max_limit_joint_deg_mean,
             r.saturated_fraction_mean,
             r.estimation_error_theta_deg_mean,
-            r.proportion_outside_prefall_mean
+            r.proportion_outside_prefall_mean,
+            r.failed_fraction
         );
     }
     csv
@@ -351,12 +368,12 @@ fn runs_csv(runs: &[RunResult]) -> String {
     let mut csv = String::from(
         "sigma,seed_index,seed,fell,fall_time_s,rmsd_deg,rmsd_target_deg,mean_angle_deg,\
          proportion_outside,first_outside_s,max_limit_joint_deg,max_torque_nm,saturated_fraction,\
-         samples,ode_steps,proportion_outside_prefall\n",
+         samples,ode_steps,proportion_outside_prefall,failed,failure\n",
     );
     for r in runs {
         let _ = writeln!(
             csv,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             r.sigma,
             r.seed_index,
             r.seed,
@@ -372,7 +389,8 @@ fn runs_csv(runs: &[RunResult]) -> String {
             r.saturated_fraction,
             r.samples,
             r.ode_steps,
-            r.proportion_outside_prefall
+            r.proportion_outside_prefall,
+            r.failure.csv()
         );
     }
     csv

@@ -16,6 +16,7 @@
 //! neurons = [50, 200, 1000]              # recurrent sizes (override the spec's N)
 //! sigmas = [1e-3, 1e-2]
 //! seed = 240300951
+//! seeds = 2                              # noise seeds per (σ, N); default 1
 //! [output]
 //! raster_window_s = 2.0                  # spikes stored from the end of the warm-up
 //! raster_sigma = 1e-2                    # which run's raster is written (nearest grid point)
@@ -24,10 +25,21 @@
 //! [silencing]                            # optional
 //! at_s = 30.0
 //! fraction = 0.5
+//! [diagnostics]                          # optional test aid (super::diagnostics)
+//! engine_runaway_at_s = 2.0
 //! ```
+//!
+//! Points are (σ, N, seed index), σ major, seed minor; seed index r runs on the noise of
+//! [`noise_seed`]`(seed, r)` for every σ, N and both controllers (common random numbers: σ
+//! only scales it), so seed index 0 is the noise a balance sweep with the same seed uses.
+//!
+//! A spiking run whose simulation fails (engine runaway, integrator collapse) leaves its row
+//! with the rate half's numbers, NaN spiking metrics, `failed = true` and the reason in
+//! `failure`; the other points finish ([`super::runner`]).
 
+use super::diagnostics::{Diagnostics, Injected};
 use super::run_folder::Stage;
-use super::runner::{self, Experiment, PointSpec, RunOptions};
+use super::runner::{self, Experiment, Failure, PointSpec, RunOptions};
 use super::sweep::noise_seed;
 use super::sweep::Setup;
 use crate::analysis::stats;
@@ -77,9 +89,12 @@ pub struct ComparisonConfig {
     #[serde(default)]
     pub neurons: Option<Vec<i64>>,
     pub sigmas: Vec<f64>,
-    /// Base seed; every σ, N and both controllers use the noise of seed index 0
-    /// (common random numbers: σ only scales it).
+    /// Base seed; seed index r of every σ, N and both controllers uses the noise of
+    /// `noise_seed(seed, r)` (common random numbers: σ only scales it).
     pub seed: u64,
+    /// Noise seeds per (σ, N): seed indices 0..seeds (default 1: seed index 0 only).
+    #[serde(default = "one_seed")]
+    pub seeds: u32,
     pub plant: PlantSection,
     pub control: ControlSection,
     pub sim: SimSection,
@@ -87,6 +102,9 @@ pub struct ComparisonConfig {
     pub output: CompareOutput,
     #[serde(default)]
     pub silencing: Option<SilencingSection>,
+    /// Test aid: spiking runs that fail on purpose ([`super::diagnostics`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub diagnostics: Option<Diagnostics>,
     /// Resolved network spec (filled when the config is loaded).
     #[serde(skip)]
     pub network_spec: Option<NetworkSpec>,
@@ -115,6 +133,13 @@ pub struct CompareOutput {
 fn default_raster_window() -> f64 {
     2.0
 }
+
+fn one_seed() -> u32 {
+    1
+}
+
+/// Most seeds a comparison may ask for.
+pub const MAX_SEEDS: u32 = 10_000;
 
 impl Default for CompareOutput {
     fn default() -> Self {
@@ -239,6 +264,16 @@ impl ComparisonConfig {
                 }
             }
         }
+        if self.seeds == 0 || self.seeds > MAX_SEEDS {
+            return Err(SpindleError::invalid(
+                "seeds",
+                self.seeds,
+                format!("must be a whole number in 1..={MAX_SEEDS}"),
+            ));
+        }
+        if let Some(d) = &self.diagnostics {
+            d.validate("diagnostics")?;
+        }
         let w = self.output.raster_window_s;
         if !(w.is_finite() && w >= 0.0) {
             return Err(SpindleError::invalid(
@@ -307,12 +342,14 @@ impl ComparisonConfig {
     }
 }
 
-/// One (σ, N) comparison.
+/// One (σ, N, seed) comparison.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Comparison {
     pub sigma: f64,
     pub neurons: usize,
+    /// The noise seed, and its index among the config's seeds.
     pub seed: u64,
+    pub seed_index: usize,
     pub fell_rate: bool,
     pub fell_spiking: bool,
     pub fall_time_s_rate: Option<f64>,
@@ -353,8 +390,12 @@ pub struct Comparison {
     pub wall_s_spiking: f64,
     /// Wall time of the rate run (s).
     pub wall_s_rate: f64,
-    pub engine: EngineStats,
+    /// What the engine did (None if the spiking run failed).
+    pub engine: Option<EngineStats>,
     pub samples: usize,
+    /// Whether the spiking (or the rate) simulation failed, and why.
+    #[serde(flatten)]
+    pub failure: Failure,
     #[serde(skip)]
     pub raster: Option<SpikeRecorder>,
     #[serde(skip)]
@@ -367,6 +408,67 @@ pub struct StoredComparison {
     pub row: Comparison,
     pub raster: Option<SpikeRecorder>,
     pub layer_sizes: [usize; 3],
+}
+
+impl Comparison {
+    /// The row of a point whose simulation failed: NaN metrics (the rate half's are filled
+    /// in by the caller when that half ran) and the reason.
+    pub fn failed(sigma: f64, neurons: usize, seed: u64, n_state: usize, failure: Failure) -> Self {
+        let nan = f64::NAN;
+        Comparison {
+            sigma,
+            neurons,
+            seed,
+            seed_index: 0,
+            fell_rate: false,
+            fell_spiking: false,
+            fall_time_s_rate: None,
+            fall_time_s_spiking: None,
+            rmsd_deg_rate: nan,
+            rmsd_deg_spiking: nan,
+            theta_rms_diff_deg: nan,
+            xhat_rms_error: vec![nan; n_state],
+            xhat_rms_error_normalised: vec![nan; n_state],
+            torque_rms_error_nm: nan,
+            torque_rms_nm_rate: nan,
+            torque_rms_nm_spiking: nan,
+            torque_max_nm_rate: nan,
+            torque_max_nm_spiking: nan,
+            saturated_fraction_rate: nan,
+            saturated_fraction_spiking: nan,
+            proportion_outside_rate: nan,
+            proportion_outside_spiking: nan,
+            rate_hz_per_layer: BTreeMap::new(),
+            silent_fraction_per_layer: BTreeMap::new(),
+            neurons_per_layer: BTreeMap::new(),
+            spikes_per_layer: BTreeMap::new(),
+            cv_isi: nan,
+            silenced: None,
+            wall_s_spiking: nan,
+            wall_s_rate: nan,
+            engine: None,
+            samples: 0,
+            failure,
+            raster: None,
+            layer_sizes: [0; 3],
+        }
+    }
+}
+
+/// RMS about the mean, maximum |·| and fraction at the limit of the commands of one run
+/// (over all inputs for the last two; NaN if nothing was recorded).
+fn torque_stats(rec: &TraceRecorder, limits: &[f64]) -> (f64, f64, f64) {
+    let c = rec.command_column(0);
+    if c.is_empty() {
+        return (f64::NAN, f64::NAN, f64::NAN);
+    }
+    let sat = (0..limits.len())
+        .map(|j| stats::fraction_at_limit(&rec.command_column(j), limits[j]))
+        .fold(0.0, f64::max);
+    let max = (0..limits.len())
+        .map(|j| stats::max_abs(&rec.command_column(j)))
+        .fold(0.0, f64::max);
+    (stats::rmsd_about_mean(&c), max, sat)
 }
 
 /// A spiking controller with the rate estimator run alongside on the same inputs.
@@ -410,6 +512,33 @@ pub fn compare_point(
     silencing: Option<Silencing>,
     raster_window_s: f64,
 ) -> Result<Comparison> {
+    compare_point_with(
+        setup,
+        design,
+        spec,
+        sigma,
+        seed,
+        silencing,
+        raster_window_s,
+        None,
+    )
+}
+
+/// [`compare_point`], the spiking run failing on purpose at `runaway_at_s` if given
+/// ([`super::diagnostics`]). A simulation failure of the spiking run is returned as a row
+/// with the rate half's numbers and the reason; one of the rate run is an error (the
+/// runner records it as the point's failure).
+#[allow(clippy::too_many_arguments)]
+pub fn compare_point_with(
+    setup: &Setup,
+    design: &LqgDesign,
+    spec: &NetworkSpec,
+    sigma: f64,
+    seed: u64,
+    silencing: Option<Silencing>,
+    raster_window_s: f64,
+    runaway_at_s: Option<f64>,
+) -> Result<Comparison> {
     let ls = &setup.loop_spec;
     let x_bar = design.equilibrium(&setup.target)?;
     let n_state = setup.lin.a.nrows();
@@ -431,6 +560,19 @@ pub fn compare_point(
         &mut rec_r,
     )?;
     let wall_s_rate = t0.elapsed().as_secs_f64();
+    let limits = setup.plant.torque_limits_nm();
+    let (lo, hi) = setup.limit_interval_rad;
+    let period = (ls.duration_s / ls.dt_s).round() as usize;
+    let limit_r = rec_r.state_column(setup.limit_joint);
+    let rmsd_deg = |rec: &TraceRecorder| {
+        // The plant's balance angle (CIP θ, bicycle combined-CoG lean), as in a sweep.
+        if rec.is_empty() {
+            f64::NAN
+        } else {
+            stats::rmsd_about_mean(&rec.balance_angle).to_degrees()
+        }
+    };
+    let (tr_r, tm_r, sf_r) = torque_stats(&rec_r, &limits);
 
     let t0 = std::time::Instant::now();
     let net = compile_controller(design, ls.dt_s, &setup.target, spec)?;
@@ -442,15 +584,16 @@ pub fn compare_point(
             .then_some((ls.warmup_s, ls.warmup_s + raster_window_s)),
         silencing,
     };
-    let mut ctl = Shadowed {
+    let shadowed = Shadowed {
         spiking: SpikingController::new(net, ls.dt_s, opts)?,
         shadow: RateController::new(design, &setup.target, &x_bar),
         shadow_x: Vec::new(),
         shadow_u: Vec::new(),
     };
+    let mut ctl = Injected::new(shadowed, runaway_at_s, ls.dt_s);
     let mut rec_s = TraceRecorder::new(n_state, inputs, p);
     let mut noise = NoiseSource::new(&design.noise, seed);
-    let out_s = run_closed_loop(
+    let run_s = run_closed_loop(
         &setup.plant,
         design,
         &setup.sensing,
@@ -459,8 +602,43 @@ pub fn compare_point(
         ls,
         x_bar.as_slice(),
         &mut rec_s,
-    )?;
+    );
     let wall_s_spiking = t0.elapsed().as_secs_f64();
+    let out_s = match run_s {
+        Ok(o) => o,
+        Err(e) => {
+            let Some(reason) = e.simulation_failure() else {
+                return Err(e);
+            };
+            // The rate half ran: its numbers stay beside the spiking half's failure.
+            let mut row = Comparison::failed(
+                sigma,
+                spec.recurrent.neurons,
+                seed,
+                n_state,
+                Failure::of(reason),
+            );
+            row.fell_rate = out_r.fell;
+            row.fall_time_s_rate = out_r.fall_time_s;
+            row.rmsd_deg_rate = rmsd_deg(&rec_r);
+            row.torque_rms_nm_rate = tr_r;
+            row.torque_max_nm_rate = tm_r;
+            row.saturated_fraction_rate = sf_r;
+            row.proportion_outside_rate =
+                stats::fraction_of_period_outside(&limit_r, lo, hi, period);
+            row.neurons_per_layer = LAYER_NAMES
+                .iter()
+                .zip(layer_sizes)
+                .map(|(name, n)| (name.to_string(), n))
+                .collect();
+            row.silenced = silencing;
+            row.wall_s_rate = wall_s_rate;
+            row.wall_s_spiking = wall_s_spiking;
+            row.layer_sizes = layer_sizes;
+            return Ok(row);
+        }
+    };
+    let ctl = ctl.inner;
 
     // Shadow values at the recorded samples: sample k (k ≥ warm-up) is taken before update k.
     let warm = (ls.warmup_s / ls.dt_s).round() as usize;
@@ -496,26 +674,7 @@ pub fn compare_point(
 
     let common = rec_s.len().min(rec_r.len());
     let nan_if = |empty: bool, v: f64| if empty { f64::NAN } else { v };
-    let limits = setup.plant.torque_limits_nm();
-    let (lo, hi) = setup.limit_interval_rad;
-    let torque = |rec: &TraceRecorder| -> (f64, f64, f64) {
-        let c = rec.command_column(0);
-        let sat = (0..inputs)
-            .map(|j| stats::fraction_at_limit(&rec.command_column(j), limits[j]))
-            .fold(0.0, f64::max);
-        let max = (0..inputs)
-            .map(|j| stats::max_abs(&rec.command_column(j)))
-            .fold(0.0, f64::max);
-        (
-            nan_if(c.is_empty(), stats::rmsd_about_mean(&c)),
-            nan_if(c.is_empty(), max),
-            nan_if(c.is_empty(), sat),
-        )
-    };
-    let (tr_r, tm_r, sf_r) = torque(&rec_r);
-    let (tr_s, tm_s, sf_s) = torque(&rec_s);
-    let period = (ls.duration_s / ls.dt_s).round() as usize;
-    let limit_r = rec_r.state_column(setup.limit_joint);
+    let (tr_s, tm_s, sf_s) = torque_stats(&rec_s, &limits);
     let limit_s = rec_s.state_column(setup.limit_joint);
     let layers = ctl.spiking.layer_stats();
     let recurrent_cv = layers[1].cv_isi;
@@ -523,18 +682,13 @@ pub fn compare_point(
         sigma,
         neurons: spec.recurrent.neurons,
         seed,
+        seed_index: 0,
         fell_rate: out_r.fell,
         fell_spiking: out_s.fell,
         fall_time_s_rate: out_r.fall_time_s,
         fall_time_s_spiking: out_s.fall_time_s,
-        rmsd_deg_rate: nan_if(
-            rec_r.is_empty(),
-            stats::rmsd_about_mean(&rec_r.balance_angle).to_degrees(),
-        ),
-        rmsd_deg_spiking: nan_if(
-            rec_s.is_empty(),
-            stats::rmsd_about_mean(&rec_s.balance_angle).to_degrees(),
-        ),
+        rmsd_deg_rate: rmsd_deg(&rec_r),
+        rmsd_deg_spiking: rmsd_deg(&rec_s),
         theta_rms_diff_deg: nan_if(
             common == 0,
             stats::rms_difference(
@@ -562,8 +716,9 @@ pub fn compare_point(
         silenced: silencing,
         wall_s_spiking,
         wall_s_rate,
-        engine: ctl.spiking.engine_stats(),
+        engine: Some(ctl.spiking.engine_stats()),
         samples,
+        failure: Failure::default(),
         raster: Some(ctl.spiking.raster().clone()),
         layer_sizes,
     })
@@ -575,6 +730,15 @@ pub struct ComparisonPrep {
     designs: Vec<LqgDesign>,
     neurons: Vec<usize>,
     spec: NetworkSpec,
+}
+
+impl ComparisonPrep {
+    /// (σ index, N index, seed index) of point `k` (σ major, seed minor).
+    fn at(&self, cfg: &ComparisonConfig, k: usize) -> (usize, usize, usize) {
+        let seeds = cfg.seeds as usize;
+        let per_sigma = self.neurons.len() * seeds;
+        (k / per_sigma, (k % per_sigma) / seeds, k % seeds)
+    }
 }
 
 impl Experiment for ComparisonConfig {
@@ -624,17 +788,20 @@ impl Experiment for ComparisonConfig {
             for (j, &n) in prep.neurons.iter().enumerate() {
                 let mut spec = prep.spec.clone();
                 spec.recurrent.neurons = n;
-                v.push(PointSpec {
-                    key: format!("cmp_s{i:03}_n{j:03}"),
-                    cost_s: sim_s * super::spiking_half::cost_per_sim_s(&spec, &self.plant.kind),
-                });
+                let cost_s = sim_s * super::spiking_half::cost_per_sim_s(&spec, &self.plant.kind);
+                for r in 0..self.seeds {
+                    v.push(PointSpec {
+                        key: format!("cmp_s{i:03}_n{j:03}_r{r:03}"),
+                        cost_s,
+                    });
+                }
             }
         }
         v
     }
 
     fn compute(&self, prep: &ComparisonPrep, k: usize) -> Result<StoredComparison> {
-        let (i, j) = (k / prep.neurons.len(), k % prep.neurons.len());
+        let (i, j, r) = prep.at(self, k);
         let mut spec = prep.spec.clone();
         spec.recurrent.neurons = prep.neurons[j];
         let silencing = self.silencing.as_ref().map(|s| Silencing {
@@ -642,20 +809,45 @@ impl Experiment for ComparisonConfig {
             fraction: s.fraction,
             seed: s.seed,
         });
-        let mut row = compare_point(
+        let sigma = self.sigmas[i];
+        let mut row = compare_point_with(
             &prep.setup,
             &prep.designs[i],
             &spec,
-            self.sigmas[i],
-            noise_seed(self.seed, 0),
+            sigma,
+            noise_seed(self.seed, r),
             silencing,
             self.output.raster_window_s,
+            Diagnostics::runaway_at_s(self.diagnostics.as_ref(), sigma),
         )?;
+        row.seed_index = r;
         Ok(StoredComparison {
             raster: row.raster.take(),
             layer_sizes: row.layer_sizes,
             row,
         })
+    }
+
+    fn failed(&self, prep: &ComparisonPrep, k: usize, failure: Failure) -> StoredComparison {
+        let (i, j, r) = prep.at(self, k);
+        let n_state = prep.setup.lin.a.nrows();
+        let mut row = Comparison::failed(
+            self.sigmas[i],
+            prep.neurons[j],
+            noise_seed(self.seed, r),
+            n_state,
+            failure,
+        );
+        row.seed_index = r;
+        StoredComparison {
+            row,
+            raster: None,
+            layer_sizes: [0; 3],
+        }
+    }
+
+    fn failure_of<'p>(&self, point: &'p StoredComparison) -> &'p Failure {
+        &point.row.failure
     }
 
     fn summarise(
@@ -680,8 +872,8 @@ impl Experiment for ComparisonConfig {
     }
 }
 
-/// Runs every (σ, N) of the config (in parallel on the current rayon pool, results in grid
-/// order: σ major, N minor) and, if `out` is given, writes the run folder there
+/// Runs every (σ, N, seed) of the config (in parallel on the current rayon pool, results in
+/// grid order: σ major, seed minor) and, if `out` is given, writes the run folder there
 /// (`comparison.json`, `comparison.csv`, the raster `.npy` files and `raster.json`, figures).
 pub fn run_comparison(cfg: &ComparisonConfig, out: Option<&Path>) -> Result<Vec<Comparison>> {
     let opts = RunOptions {
@@ -698,12 +890,14 @@ fn write_folder(stage: &mut Stage, cfg: &ComparisonConfig, results: &[Comparison
     let mut csv = String::from(
         "sigma,neurons,fell_rate,fell_spiking,rmsd_deg_rate,rmsd_deg_spiking,theta_rms_diff_deg,\
          xhat_rms_error_theta,xhat_rms_error_omega,torque_rms_error_nm,torque_max_nm_rate,\
-         torque_max_nm_spiking,rate_hz_afferent,rate_hz_recurrent,rate_hz_motor,cv_isi,wall_s_spiking\n",
+         torque_max_nm_spiking,rate_hz_afferent,rate_hz_recurrent,rate_hz_motor,cv_isi,wall_s_spiking,\
+         seed_index,failed,failure\n",
     );
     for r in results {
         let lr = |k: &str| r.rate_hz_per_layer.get(k).copied().unwrap_or(f64::NAN);
+        // New columns go last, so the earlier ones keep their places.
         csv.push_str(&format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
             r.sigma,
             r.neurons,
             r.fell_rate,
@@ -720,7 +914,9 @@ fn write_folder(stage: &mut Stage, cfg: &ComparisonConfig, results: &[Comparison
             lr("recurrent"),
             lr("motor"),
             r.cv_isi,
-            r.wall_s_spiking
+            r.wall_s_spiking,
+            r.seed_index,
+            r.failure.csv()
         ));
     }
     stage.text("comparison.csv", &csv)?;
@@ -742,7 +938,8 @@ fn write_folder(stage: &mut Stage, cfg: &ComparisonConfig, results: &[Comparison
         .map(|n| n as f64)
         .unwrap_or_else(|| ns.iter().copied().max().unwrap_or(1) as f64);
     let i_n = stats::nearest_by(&ns, |n| *n as f64, want_n);
-    let run = &results[i_sigma * ns.len() + i_n];
+    // Seed index 0 of that (σ, N).
+    let run = &results[(i_sigma * ns.len() + i_n) * cfg.seeds as usize];
     let empty = SpikeRecorder::new();
     let raster = run.raster.as_ref().unwrap_or(&empty);
     let count = raster.times_s().len() as u64;
@@ -815,7 +1012,8 @@ fn write_folder(stage: &mut Stage, cfg: &ComparisonConfig, results: &[Comparison
         "layers": layers,
     });
     stage.json("raster.json", &meta)?;
-    if !cfg.output.no_figures {
+    // A failed run has no raster to draw (its tables say why).
+    if !cfg.output.no_figures && !run.failure.failed {
         raster_figure(&dir, run, raster)?;
         stage.record_figure("raster");
     }
@@ -888,9 +1086,10 @@ pub fn summary_text(cfg: &ComparisonConfig, rows: &[Comparison], out: &str) -> S
     s.push('\n');
     let _ = writeln!(
         s,
-        "{:>9}  {:>6}  {:>10}  {:>10}  {:>10}  {:>12}  {:>9}  {:>25}  {:>5}",
+        "{:>9}  {:>6}  {:>4}  {:>10}  {:>10}  {:>10}  {:>12}  {:>9}  {:>25}  {:>5}",
         "sigma",
         "N",
+        "seed",
         "RMSD rate",
         "RMSD spike",
         "dtheta rms",
@@ -902,15 +1101,20 @@ pub fn summary_text(cfg: &ComparisonConfig, rows: &[Comparison], out: &str) -> S
     for r in rows {
         let hz = |layer: &str| r.rate_hz_per_layer.get(layer).copied().unwrap_or(f64::NAN);
         let _ = writeln!(s,
-            "{:>9.2e}  {:>6}  {:>8.4}°  {:>8.4}°  {:>8.4}°  {:>9.2e} rad  {:>4}/{:<4}  {:>7.1}/{:>7.1}/{:>7.1}  {:>5.2}",
+            "{:>9.2e}  {:>6}  {:>4}  {:>8.4}°  {:>8.4}°  {:>8.4}°  {:>9.2e} rad  {:>4}/{:<4}  {:>7.1}/{:>7.1}/{:>7.1}  {:>5.2}",
             r.sigma,
             r.neurons,
+            r.seed_index,
             r.rmsd_deg_rate,
             r.rmsd_deg_spiking,
             r.theta_rms_diff_deg,
             r.xhat_rms_error.first().copied().unwrap_or(f64::NAN),
             if r.fell_rate { "yes" } else { "no" },
-            if r.fell_spiking { "yes" } else { "no" },
+            match (r.failure.failed, r.fell_spiking) {
+                (true, _) => "FAIL",
+                (false, true) => "yes",
+                (false, false) => "no",
+            },
             hz("afferent"),
             hz("recurrent"),
             hz("motor"),

@@ -119,6 +119,9 @@ pub struct Finished {
     /// Whether every point is present (false: a shard, or an incomplete merge).
     pub complete: bool,
     pub missing: Vec<String>,
+    /// Points present that failed in simulation (recorded as failed runs; the summary text
+    /// ends with a warning naming them).
+    pub failed: Vec<super::runner::FailedPoint>,
     pub points_total: usize,
     pub points_computed: usize,
 }
@@ -130,11 +133,14 @@ pub fn default_out(cfg: &AnyConfig, out: Option<&Path>) -> PathBuf {
 }
 
 fn finished<O>(o: Outcome<O>, text: impl FnOnce(&O) -> String) -> Finished {
+    // The warning closes the summary, where a reader of the printed output looks last.
+    let warning = super::runner::failure_warning(&o.failed, o.points_total);
     Finished {
-        summary_text: o.output.as_ref().map(text).unwrap_or_default(),
+        summary_text: o.output.as_ref().map(text).unwrap_or_default() + &warning,
         complete: o.output.is_some(),
         folder: o.folder,
         missing: o.missing,
+        failed: o.failed,
         points_total: o.points_total,
         points_computed: o.points_computed,
     }

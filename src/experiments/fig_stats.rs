@@ -135,7 +135,12 @@ pub fn compute(cfg: &ExperimentConfig, sweep: &SweepOutput) -> Statistics {
     let mut thresholds = Vec::new();
     let mut largest = Vec::new();
     for runs in &by_seed {
-        let fell: Vec<bool> = runs.iter().map(|r| r.is_some_and(|r| r.fell)).collect();
+        // A failed simulation did not keep the body up either: it counts as lost here (its
+        // own fraction is in the rows).
+        let fell: Vec<bool> = runs
+            .iter()
+            .map(|r| r.is_some_and(|r| !r.upright()))
+            .collect();
         let first = fell.iter().position(|f| *f);
         if let Some(i) = first {
             if fell[i..].iter().any(|f| !*f) {

@@ -4,6 +4,7 @@
 //! its seed index, which σ only scales, and results are collected in point order).
 
 pub mod balance;
+pub mod diagnostics;
 pub mod dispatch;
 pub mod fig_stats;
 pub mod figures;

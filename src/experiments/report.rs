@@ -57,7 +57,7 @@ pub struct SpikingHalf {
     pub rows: Vec<SigmaRow>,
     /// Smallest σ at which a spiking run fell.
     pub first_fall_sigma: Option<f64>,
-    /// Largest mean RMSD (deg) at a σ where no spiking run fell.
+    /// Largest mean RMSD (deg) at a σ where no spiking run fell or failed.
     pub largest_controlled_rmsd_deg: Option<f64>,
     /// Same-noise example: σ, and the balance-angle traces (rad) of the rate and the spiking
     /// run at that σ with seed 0 (the upright spiking run nearest the rate example σ).

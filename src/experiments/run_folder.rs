@@ -31,8 +31,9 @@ use std::collections::BTreeSet;
 use std::fs;
 use std::path::{Path, PathBuf};
 
-/// Bumped whenever a point's stored form or meaning changes, so old points are not reused.
-pub const POINT_SCHEMA: u32 = 2;
+/// Bumped whenever a point's stored form or meaning changes, so old points are not reused
+/// (3: points record a simulation failure, comparison points a seed index).
+pub const POINT_SCHEMA: u32 = 3;
 
 const MARKER_DIR: &str = ".spindle";
 const IDENTITY_FILE: &str = "experiment.json";

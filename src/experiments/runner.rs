@@ -6,8 +6,14 @@
 //! - prepares (validates, designs) before touching the disk, then opens the run folder
 //!   ([`super::run_folder`]), so a bad config or a bad `--out` fails before anything runs;
 //! - loads stored points, computes the missing ones this shard owns in parallel (largest
-//!   cost first), stores each as it finishes; an error in one point does not stop the others,
-//!   and is reported, in point order, after they finished;
+//!   cost first), stores each as it finishes;
+//! - a point whose simulation fails (an engine runaway, the integrator's step size collapsing:
+//!   [`SpindleError::simulation_failure`]) is that point's result: the kind records it as a
+//!   failed point ([`Experiment::failed`]: NaN metrics, `failed = true` and the reason, the
+//!   shared [`Failure`]), stores it like any other (a resume does not recompute it), its
+//!   tables show it, and the run completes; [`Outcome::failed`] names every failed point.
+//!   Any other error (config, usage, disk) in one point does not stop the others either, and
+//!   is reported, in point order, after they finished; then the run fails;
 //! - when every point is present, summarises and writes the results; otherwise says which
 //!   points are missing.
 //!
@@ -19,7 +25,8 @@ use crate::config::{Kind, Replay};
 use crate::error::{Result, SpindleError};
 use crate::export::manifest::Manifest;
 use serde::de::DeserializeOwned;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
+use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::Mutex;
@@ -34,6 +41,65 @@ pub struct PointSpec {
     pub key: String,
     /// Estimated cost in seconds of one core (see each kind's cost model).
     pub cost_s: f64,
+}
+
+/// Whether a point's simulation failed, and why (module docs): flattened into every kind's
+/// point and table row as `failed` and `failure`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Failure {
+    pub failed: bool,
+    /// The simulation error, context included (None when the point ran).
+    pub failure: Option<String>,
+}
+
+impl Failure {
+    /// A failed point with its reason.
+    pub fn of(reason: impl Into<String>) -> Self {
+        Failure {
+            failed: true,
+            failure: Some(reason.into()),
+        }
+    }
+
+    /// The reason, if the point failed.
+    pub fn reason(&self) -> Option<&str> {
+        self.failure.as_deref().filter(|_| self.failed)
+    }
+
+    /// The two CSV fields `failed,failure` (the reason quoted, on one line: it may hold
+    /// commas and line breaks).
+    pub fn csv(&self) -> String {
+        match self.reason() {
+            None => format!("{},", self.failed),
+            Some(r) => format!(
+                "{},\"{}\"",
+                self.failed,
+                r.replace('"', "\"\"").replace('\n', " ")
+            ),
+        }
+    }
+}
+
+/// A point that failed in simulation, for the summary's warning.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct FailedPoint {
+    pub key: String,
+    pub reason: String,
+}
+
+/// The warning lines a run's summary ends with when points failed (empty if none did).
+pub fn failure_warning(failed: &[FailedPoint], total: usize) -> String {
+    if failed.is_empty() {
+        return String::new();
+    }
+    let mut s = format!(
+        "warning: {} of {total} points failed in simulation (recorded as failed runs, NaN metrics and the reason in the tables):\n",
+        failed.len()
+    );
+    for f in failed {
+        let _ = writeln!(s, "  {}: {}", f.key, f.reason);
+    }
+    s
 }
 
 /// A kind of experiment (module docs).
@@ -57,6 +123,10 @@ pub trait Experiment: Sync {
     fn prepare(&self) -> Result<Self::Prepared>;
     fn points(&self, prep: &Self::Prepared) -> Vec<PointSpec>;
     fn compute(&self, prep: &Self::Prepared, index: usize) -> Result<Self::Point>;
+    /// Point `index` as a failed run: its identity (σ, seed, …), NaN metrics, and `failure`.
+    fn failed(&self, prep: &Self::Prepared, index: usize, failure: Failure) -> Self::Point;
+    /// What a point records of a failure (a stored point may be a failed one).
+    fn failure_of<'p>(&self, point: &'p Self::Point) -> &'p Failure;
     /// A progress line for a freshly computed point (None: the counter only).
     fn describe(&self, _point: &Self::Point) -> Option<String> {
         None
@@ -162,6 +232,8 @@ pub struct Outcome<O> {
     pub output: Option<O>,
     /// Keys of the points still missing (another shard's, or a failed merge's).
     pub missing: Vec<String>,
+    /// The points present (stored or computed now) that failed in simulation, point order.
+    pub failed: Vec<FailedPoint>,
     pub points_total: usize,
     pub points_computed: usize,
     /// The run folder, if one was written.
@@ -237,6 +309,17 @@ pub fn run_with<E: Experiment>(
         let owns = |k: usize| shard != Shard::NONE && owner[k] == shard.index;
         let (found, computed) = gather(exp, &prep, &points, store.as_ref(), &owns, opts)?;
         let total = points.len();
+        let failed: Vec<FailedPoint> = found
+            .iter()
+            .zip(&points)
+            .filter_map(|(f, p)| {
+                let reason = exp.failure_of(f.as_ref()?).reason()?;
+                Some(FailedPoint {
+                    key: p.key.clone(),
+                    reason: reason.to_string(),
+                })
+            })
+            .collect();
         let missing: Vec<String> = found
             .iter()
             .zip(&points)
@@ -247,6 +330,7 @@ pub fn run_with<E: Experiment>(
             return Ok(Outcome {
                 output: None,
                 missing,
+                failed,
                 points_total: total,
                 points_computed: computed,
                 folder: out.map(Path::to_path_buf),
@@ -269,6 +353,7 @@ pub fn run_with<E: Experiment>(
         Ok(Outcome {
             output: Some(output),
             missing,
+            failed,
             points_total: total,
             points_computed: computed,
             folder: out.map(Path::to_path_buf),
@@ -330,7 +415,15 @@ fn gather<E: Experiment>(
             }
             Ok(_) if !owns(k) => None,
             Ok(_) => {
-                let r = exp.compute(prep, k).and_then(|p| {
+                // A simulation failure is this point's result; anything else is an error.
+                let r = match exp.compute(prep, k) {
+                    Err(e) => match e.simulation_failure() {
+                        Some(reason) => Ok(exp.failed(prep, k, Failure::of(reason))),
+                        None => Err(e),
+                    },
+                    ok => ok,
+                }
+                .and_then(|p| {
                     if let Some(s) = store {
                         s.save(key, &p)?;
                     }
@@ -338,7 +431,11 @@ fn gather<E: Experiment>(
                 });
                 if let Ok(p) = &r {
                     computed.fetch_add(1, Ordering::Relaxed);
-                    report(exp.describe(p), true);
+                    let line = match exp.failure_of(p).reason() {
+                        Some(why) => Some(format!("  {key} FAILED: {why}")),
+                        None => exp.describe(p),
+                    };
+                    report(line, true);
                 }
                 Some(r.map_err(|e| point_error(key, e)))
             }

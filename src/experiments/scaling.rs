@@ -32,7 +32,7 @@
 use super::compare::{compare_point, ComparisonConfig};
 use super::mix_seed;
 use super::run_folder::Stage;
-use super::runner::{Experiment, PointSpec};
+use super::runner::{Experiment, Failure, PointSpec};
 use super::study::{
     load_study, parse_study, peak_heap_growth, resolved, run_study, study_experiment,
     study_identity, write_array, write_tally, Shared, Study, StudyPrep,
@@ -391,6 +391,46 @@ pub struct ScalingPoint {
     pub wall_s_rate: f64,
     /// Peak heap growth of the point (MB = 1e6 bytes; NaN if the meter is not installed).
     pub heap_peak_mb: f64,
+    /// Whether a simulation failed (then the run counts in no mean and no fit).
+    #[serde(flatten)]
+    pub failure: Failure,
+}
+
+impl ScalingPoint {
+    /// The point (rule, N, seed) whose simulation failed: NaN metrics and the reason.
+    fn failed(cfg: &ScalingConfig, (r, i, j): (usize, usize, usize), failure: Failure) -> Self {
+        let n = cfg.neurons[i] as usize;
+        let spec = cfg.spec_for(r, n, j).ok();
+        let nan = f64::NAN;
+        ScalingPoint {
+            rule: r,
+            scaling: cfg.rules[r].label().to_string(),
+            neurons: n,
+            seed_index: j,
+            seed: cfg.noise_seed(j).to_string(),
+            afferent_per_sign: spec.as_ref().map_or(0, |s| s.afferent.neurons_per_sign),
+            motor_per_sign: spec.as_ref().map_or(0, |s| s.motor.neurons_per_sign),
+            recurrent_decoder_norm: spec.as_ref().map_or(nan, |s| s.recurrent_decoder_norm()),
+            fell_rate: false,
+            fell_spiking: false,
+            theta_rms_diff_deg: nan,
+            rmsd_deg_rate: nan,
+            rmsd_deg_spiking: nan,
+            xhat_error_norm: nan,
+            xhat_error_first: nan,
+            torque_rms_error_nm: nan,
+            rate_hz_afferent: nan,
+            rate_hz_recurrent: nan,
+            rate_hz_motor: nan,
+            spikes_total: 0,
+            cv_isi: nan,
+            wall_per_sim_s: nan,
+            wall_s_spiking: nan,
+            wall_s_rate: nan,
+            heap_peak_mb: nan,
+            failure,
+        }
+    }
 }
 
 fn run_point(
@@ -435,6 +475,7 @@ fn run_point(
         wall_s_spiking: c.wall_s_spiking,
         wall_s_rate: c.wall_s_rate,
         heap_peak_mb: heap.map(|b| b as f64 / 1e6).unwrap_or(f64::NAN),
+        failure: c.failure,
     })
 }
 
@@ -491,6 +532,8 @@ pub struct ScalingRow {
     pub runs: usize,
     pub fell_spiking_fraction: f64,
     pub fell_rate_fraction: f64,
+    /// Fraction of the runs whose simulation failed (in no mean).
+    pub failed_fraction: f64,
     /// Quantity key → (mean, sd).
     pub mean: std::collections::BTreeMap<String, f64>,
     pub sd: std::collections::BTreeMap<String, f64>,
@@ -527,8 +570,10 @@ pub struct ScalingOutput {
 }
 
 fn usable(p: &ScalingPoint, key: &str) -> bool {
-    // Error measures only mean something while both loops stand; costs count for every run.
-    matches!(key, "wall_per_sim_s" | "heap_peak_mb") || !(p.fell_rate || p.fell_spiking)
+    // Error measures only mean something while both loops stand; costs count for every run
+    // that ran to its end (a failed one stopped early, so its cost says nothing).
+    !p.failure.failed
+        && (matches!(key, "wall_per_sim_s" | "heap_peak_mb") || !(p.fell_rate || p.fell_spiking))
 }
 
 fn summarise(cfg: &ScalingConfig, points: &[ScalingPoint]) -> Vec<ScalingRow> {
@@ -569,6 +614,7 @@ fn summarise(cfg: &ScalingConfig, points: &[ScalingPoint]) -> Vec<ScalingRow> {
                 runs: here.len(),
                 fell_spiking_fraction: here.iter().filter(|p| p.fell_spiking).count() as f64 / k,
                 fell_rate_fraction: here.iter().filter(|p| p.fell_rate).count() as f64 / k,
+                failed_fraction: here.iter().filter(|p| p.failure.failed).count() as f64 / k,
                 mean,
                 sd,
             });
@@ -668,6 +714,12 @@ impl Experiment for ScalingConfig {
         let at = self.points()[k];
         run_point(self, &prep.setup, &prep.design, at)
     }
+    fn failed(&self, _: &StudyPrep, k: usize, failure: Failure) -> ScalingPoint {
+        ScalingPoint::failed(self, self.points()[k], failure)
+    }
+    fn failure_of<'p>(&self, p: &'p ScalingPoint) -> &'p Failure {
+        &p.failure
+    }
     fn describe(&self, p: &ScalingPoint) -> Option<String> {
         Some(format!(
             "  {} N = {}, seed {}: Δθ {:.3e}°, {:.2} Hz/neuron, {:.3} wall s/sim s, {:.1} MB{}",
@@ -678,7 +730,11 @@ impl Experiment for ScalingConfig {
             p.rate_hz_recurrent,
             p.wall_per_sim_s,
             p.heap_peak_mb,
-            if p.fell_spiking { ", FELL" } else { "" }
+            match p.failure.reason() {
+                Some(why) => format!(", FAILED: {why}"),
+                None if p.fell_spiking => ", FELL".to_string(),
+                None => String::new(),
+            }
         ))
     }
     fn summarise(
@@ -723,7 +779,7 @@ fn write_folder(stage: &mut Stage, cfg: &ScalingConfig, out: &ScalingOutput) -> 
     for (k, _, _) in QUANTITIES {
         let _ = write!(csv, ",{k}_mean,{k}_sd");
     }
-    csv.push('\n');
+    csv.push_str(",failed_fraction\n");
     for row in &out.rows {
         let _ = write!(
             csv,
@@ -740,18 +796,19 @@ fn write_folder(stage: &mut Stage, cfg: &ScalingConfig, out: &ScalingOutput) -> 
         for (k, _, _) in QUANTITIES {
             let _ = write!(csv, ",{},{}", row.mean[*k], row.sd[*k]);
         }
-        csv.push('\n');
+        let _ = writeln!(csv, ",{}", row.failed_fraction);
     }
     stage.text("summary.csv", &csv)?;
     let mut runs = String::from(
         "scaling,neurons,seed_index,seed,fell_rate,fell_spiking,theta_rms_diff_deg,rmsd_deg_rate,\
          rmsd_deg_spiking,xhat_error_norm,xhat_error_first,torque_rms_error_nm,rate_hz_afferent,\
-         rate_hz_recurrent,rate_hz_motor,spikes_total,cv_isi,wall_per_sim_s,wall_s_spiking,heap_peak_mb\n",
+         rate_hz_recurrent,rate_hz_motor,spikes_total,cv_isi,wall_per_sim_s,wall_s_spiking,heap_peak_mb,\
+         failed,failure\n",
     );
     for p in &out.points {
         let _ = writeln!(
             runs,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             p.scaling,
             p.neurons,
             p.seed_index,
@@ -771,7 +828,8 @@ fn write_folder(stage: &mut Stage, cfg: &ScalingConfig, out: &ScalingOutput) -> 
             p.cv_isi,
             p.wall_per_sim_s,
             p.wall_s_spiking,
-            p.heap_peak_mb
+            p.heap_peak_mb,
+            p.failure.csv()
         );
     }
     stage.text("runs.csv", &runs)?;

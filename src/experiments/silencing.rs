@@ -26,7 +26,7 @@
 use super::compare::ComparisonConfig;
 use super::mix_seed;
 use super::run_folder::Stage;
-use super::runner::{Experiment, PointSpec};
+use super::runner::{Experiment, Failure, PointSpec};
 use super::scaling::StudyOutput;
 use super::study::{
     load_study, parse_study, resolved, run_study, study_experiment, study_identity, write_array,
@@ -227,6 +227,46 @@ pub struct SilencingPoint {
     pub afferent_rate_after_hz: f64,
     pub motor_rate_before_hz: f64,
     pub motor_rate_after_hz: f64,
+    /// Whether a simulation failed (then every metric is NaN).
+    #[serde(flatten)]
+    pub failure: Failure,
+}
+
+impl SilencingPoint {
+    /// The (fraction, seed) point whose simulation failed: NaN metrics and the reason.
+    fn failed(
+        cfg: &SilencingConfig,
+        fraction_index: usize,
+        seed_index: usize,
+        failure: Failure,
+    ) -> Self {
+        let nan = f64::NAN;
+        SilencingPoint {
+            fraction_index,
+            fraction: cfg.fractions[fraction_index],
+            seed_index,
+            seed: mix_seed(cfg.seed, 0, seed_index as u64).to_string(),
+            silenced_neurons: 0,
+            fell_rate: false,
+            fell_spiking: false,
+            fall_time_s: nan,
+            rmsd_deg_spiking: nan,
+            rmsd_deg_rate: nan,
+            rmsd_after_deg_spiking: nan,
+            rmsd_after_deg_rate: nan,
+            theta_diff_before_deg: nan,
+            theta_diff_after_deg: nan,
+            survivor_rate_before_hz: nan,
+            survivor_rate_after_hz: nan,
+            population_rate_before_hz: nan,
+            population_rate_after_hz: nan,
+            afferent_rate_before_hz: nan,
+            afferent_rate_after_hz: nan,
+            motor_rate_before_hz: nan,
+            motor_rate_after_hz: nan,
+            failure,
+        }
+    }
 }
 
 /// The spiking controller with a snapshot of its spike counts at the silencing moment.
@@ -392,6 +432,7 @@ pub fn silencing_point(
         afferent_rate_after_hz: per_neuron(&layer(0), &c_after, span_after_ok),
         motor_rate_before_hz: per_neuron(&layer(2), &c_before, span_before),
         motor_rate_after_hz: per_neuron(&layer(2), &c_after, span_after_ok),
+        failure: Failure::default(),
     };
     Ok((point, theta))
 }
@@ -403,6 +444,9 @@ pub struct SilencingRow {
     pub runs: usize,
     pub fell_fraction: f64,
     pub fell_rate_fraction: f64,
+    /// Fraction of the runs whose simulation failed (in no mean, and no fraction with one
+    /// counts as upright).
+    pub failed_fraction: f64,
     /// Means over the upright runs (NaN if all fell).
     pub rmsd_after_deg_spiking: f64,
     pub rmsd_after_deg_spiking_sd: f64,
@@ -450,7 +494,7 @@ fn summarise(cfg: &SilencingConfig, points: &[SilencingPoint]) -> Vec<SilencingR
             let up: Vec<&SilencingPoint> = here
                 .iter()
                 .copied()
-                .filter(|p| !p.fell_spiking && !p.fell_rate)
+                .filter(|p| !p.fell_spiking && !p.fell_rate && !p.failure.failed)
                 .collect();
             let k = here.len().max(1) as f64;
             let m = |rs: &[&SilencingPoint], g: fn(&SilencingPoint) -> f64| {
@@ -461,6 +505,7 @@ fn summarise(cfg: &SilencingConfig, points: &[SilencingPoint]) -> Vec<SilencingR
                 runs: here.len(),
                 fell_fraction: here.iter().filter(|p| p.fell_spiking).count() as f64 / k,
                 fell_rate_fraction: here.iter().filter(|p| p.fell_rate).count() as f64 / k,
+                failed_fraction: here.iter().filter(|p| p.failure.failed).count() as f64 / k,
                 rmsd_after_deg_spiking: m(&up, |p| p.rmsd_after_deg_spiking).0,
                 rmsd_after_deg_spiking_sd: m(&up, |p| p.rmsd_after_deg_spiking).1,
                 rmsd_after_deg_rate: m(&up, |p| p.rmsd_after_deg_rate).0,
@@ -537,12 +582,23 @@ impl Experiment for SilencingConfig {
         let (f, j) = SilencingConfig::points(self)[k];
         silencing_point(self, &prep.setup, &prep.design, f, j).map(|(p, _)| p)
     }
+    fn failed(&self, _: &StudyPrep, k: usize, failure: Failure) -> SilencingPoint {
+        let (f, j) = SilencingConfig::points(self)[k];
+        SilencingPoint::failed(self, f, j, failure)
+    }
+    fn failure_of<'p>(&self, p: &'p SilencingPoint) -> &'p Failure {
+        &p.failure
+    }
     fn describe(&self, p: &SilencingPoint) -> Option<String> {
         Some(format!(
             "  {:.0} % silenced, seed {}: {}, survivors {:.2} → {:.2} Hz",
             100.0 * p.fraction,
             p.seed_index,
-            if p.fell_spiking { "FELL" } else { "upright" },
+            match (p.failure.failed, p.fell_spiking) {
+                (true, _) => "FAILED",
+                (false, true) => "FELL",
+                (false, false) => "upright",
+            },
             p.survivor_rate_before_hz,
             p.survivor_rate_after_hz
         ))
@@ -563,7 +619,7 @@ impl Experiment for SilencingConfig {
             .map(|r| r.fraction);
         let largest_upright_fraction = by_fraction
             .iter()
-            .filter(|r| r.fell_fraction == 0.0)
+            .filter(|r| r.fell_fraction == 0.0 && r.failed_fraction == 0.0)
             .filter(|r| first_fall_fraction.is_none_or(|f| r.fraction < f))
             .map(|r| r.fraction)
             .next_back();
@@ -609,12 +665,12 @@ fn write_folder(stage: &mut Stage, cfg: &SilencingConfig, out: &SilencingOutput)
         "fraction,runs,fell_fraction,fell_rate_fraction,rmsd_after_deg_spiking,rmsd_after_deg_spiking_sd,\
          rmsd_after_deg_rate,theta_diff_after_deg,theta_diff_after_deg_sd,survivor_rate_before_hz,\
          survivor_rate_after_hz,survivor_rate_ratio,survivor_rate_ratio_sd,population_rate_before_hz,\
-         population_rate_after_hz,afferent_rate_after_hz,motor_rate_after_hz\n",
+         population_rate_after_hz,afferent_rate_after_hz,motor_rate_after_hz,failed_fraction\n",
     );
     for r in &out.rows {
         let _ = writeln!(
             csv,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             r.fraction,
             r.runs,
             r.fell_fraction,
@@ -631,7 +687,8 @@ fn write_folder(stage: &mut Stage, cfg: &SilencingConfig, out: &SilencingOutput)
             r.population_rate_before_hz,
             r.population_rate_after_hz,
             r.afferent_rate_after_hz,
-            r.motor_rate_after_hz
+            r.motor_rate_after_hz,
+            r.failed_fraction
         );
     }
     stage.text("summary.csv", &csv)?;

@@ -3,6 +3,7 @@
 //! same noise (the noise stream depends on the seed index only, σ scales it), summarised per
 //! σ in the same rows as the rate runs.
 
+use super::diagnostics::{Diagnostics, Injected};
 use super::sweep::{aggregate, run_point_with, RunResult, Setup, SigmaRow};
 use crate::config::ExperimentConfig;
 use crate::control::lqg::LqgDesign;
@@ -80,7 +81,17 @@ pub fn run_point(
         silencing: None,
     };
     let ctl = SpikingController::new(net, dt, opts)?;
-    run_point_with(cfg, setup, design, i, k, sigma, ctl)
+    let diagnostics = cfg.spiking.as_ref().and_then(|s| s.diagnostics.as_ref());
+    let at_s = Diagnostics::runaway_at_s(diagnostics, sigma);
+    run_point_with(
+        cfg,
+        setup,
+        design,
+        i,
+        k,
+        sigma,
+        Injected::new(ctl, at_s, dt),
+    )
 }
 
 /// Summarises the spiking runs (grid order) beside the rate runs.
@@ -98,12 +109,13 @@ pub fn summarise(
     let first_fall_sigma = rows.iter().find(|r| r.fell_fraction > 0.0).map(|r| r.sigma);
     let largest_controlled_rmsd_deg = rows
         .iter()
-        .filter(|r| r.fell_fraction == 0.0 && r.rmsd_deg_mean.is_finite())
+        .filter(|r| r.fell_fraction == 0.0 && r.failed_fraction == 0.0)
+        .filter(|r| r.rmsd_deg_mean.is_finite())
         .map(|r| r.rmsd_deg_mean)
         .reduce(f64::max);
     let example = runs
         .iter()
-        .filter(|r| r.seed_index == 0 && !r.fell && !r.theta.is_empty())
+        .filter(|r| r.seed_index == 0 && r.upright() && !r.theta.is_empty())
         .min_by(|a, b| {
             let d = |r: &RunResult| (r.sigma.ln() - example_sigma.ln()).abs();
             d(a).total_cmp(&d(b))

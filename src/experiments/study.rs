@@ -78,11 +78,13 @@ pub fn from_table<C: Study>(table: toml::Table, origin: &str, files: &Files) -> 
         neurons: None,
         sigmas: vec![s.sigma],
         seed: s.seed,
+        seeds: 1,
         plant: s.plant.clone(),
         control: s.control.clone(),
         sim: s.sim.clone(),
         output: CompareOutput::default(),
         silencing: None,
+        diagnostics: None,
         network_spec: None,
         recorded_files: Default::default(),
     };

@@ -1,6 +1,7 @@
 //! The σ × seed sweep of a balance experiment (any plant) with the rate controller.
 
 use super::mix_seed;
+use super::runner::Failure;
 use crate::analysis::stats;
 use crate::config::ExperimentConfig;
 use crate::control::lqg::{LqgDesign, LqgSpec};
@@ -154,6 +155,48 @@ pub struct RunResult {
     pub ode_steps: u64,
     /// The balance-angle trace (rad), one sample per control period after the warm-up.
     pub theta: Vec<f64>,
+    /// Whether the simulation failed (then every metric is NaN and `theta` empty).
+    #[serde(flatten)]
+    pub failure: Failure,
+}
+
+impl RunResult {
+    /// The run at (σ, seed) whose simulation failed: NaN metrics and the reason.
+    pub fn failed(
+        sigma_index: usize,
+        seed_index: usize,
+        sigma: f64,
+        seed: u64,
+        failure: Failure,
+    ) -> Self {
+        RunResult {
+            sigma_index,
+            seed_index,
+            sigma,
+            seed,
+            fell: false,
+            fall_time_s: None,
+            rmsd_deg: f64::NAN,
+            rmsd_target_deg: f64::NAN,
+            mean_angle_deg: f64::NAN,
+            proportion_outside: f64::NAN,
+            proportion_outside_prefall: f64::NAN,
+            first_outside_s: None,
+            max_limit_joint_deg: f64::NAN,
+            max_torque_nm: f64::NAN,
+            saturated_fraction: f64::NAN,
+            estimation_error_rms: Vec::new(),
+            samples: 0,
+            ode_steps: 0,
+            theta: Vec::new(),
+            failure,
+        }
+    }
+
+    /// Neither fell nor failed: the runs the RMSD means are over.
+    pub fn upright(&self) -> bool {
+        !self.fell && !self.failure.failed
+    }
 }
 
 /// Runs one (σ, seed) point with the rate controller.
@@ -278,6 +321,7 @@ fn summarise(
         samples: theta.len(),
         ode_steps: outcome.ode.accepted,
         theta,
+        failure: Failure::default(),
     }
 }
 
@@ -301,6 +345,9 @@ pub struct SigmaRow {
     /// (CIP: the CoG left the area of support; bicycle: the steer exceeded the critical angle).
     pub left_limit_fraction: f64,
     pub fell_fraction: f64,
+    /// Fraction of seeds whose simulation failed (engine runaway, integrator collapse):
+    /// like a fall they leave the means, but they are no fall.
+    pub failed_fraction: f64,
     /// Largest |torque command| over all runs and inputs (N m).
     pub max_torque_nm: f64,
     /// Mean over runs of the largest |limit joint angle| (deg): for a bicycle, the maximum
@@ -317,7 +364,7 @@ pub fn aggregate(sigmas: &[f64], runs: &[RunResult]) -> Vec<SigmaRow> {
         .enumerate()
         .map(|(i, &sigma)| {
             let here: Vec<&RunResult> = runs.iter().filter(|r| r.sigma_index == i).collect();
-            let upright: Vec<&RunResult> = here.iter().copied().filter(|r| !r.fell).collect();
+            let upright: Vec<&RunResult> = here.iter().copied().filter(|r| r.upright()).collect();
             let pick = |rs: &[&RunResult], f: fn(&RunResult) -> f64| -> Vec<f64> {
                 rs.iter().map(|r| f(r)).filter(|v| v.is_finite()).collect()
             };
@@ -331,7 +378,11 @@ pub fn aggregate(sigmas: &[f64], runs: &[RunResult]) -> Vec<SigmaRow> {
             let rmsd = pick(&upright, |r| r.rmsd_deg);
             let rmsd_t = pick(&upright, |r| r.rmsd_target_deg);
             let outside = pick(&here, |r| r.proportion_outside);
-            let est = pick(&upright, |r| r.estimation_error_rms[0].to_degrees());
+            let est = pick(&upright, |r| {
+                r.estimation_error_rms
+                    .first()
+                    .map_or(f64::NAN, |e| e.to_degrees())
+            });
             let n = here.len().max(1) as f64;
             SigmaRow {
                 sigma,
@@ -349,6 +400,7 @@ pub fn aggregate(sigmas: &[f64], runs: &[RunResult]) -> Vec<SigmaRow> {
                     as f64
                     / n,
                 fell_fraction: here.iter().filter(|r| r.fell).count() as f64 / n,
+                failed_fraction: here.iter().filter(|r| r.failure.failed).count() as f64 / n,
                 max_torque_nm: here.iter().map(|r| r.max_torque_nm).fold(0.0, f64::max),
                 max_limit_joint_deg_mean: mean_or_nan(&pick(&upright, |r| r.max_limit_joint_deg)),
                 saturated_fraction_mean: mean_or_nan(&pick(&here, |r| r.saturated_fraction)),

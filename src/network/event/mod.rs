@@ -399,11 +399,14 @@ impl EventSim {
             };
             let Some((i, _)) = best else { break };
             if fired >= cap {
-                return Err(SpindleError::invalid(
-                    "network",
-                    format!("{fired} spikes at t = {} s", self.state.t_s),
-                    "runaway: jumps do not bring voltages below threshold",
-                ));
+                // A failure of this run (its state diverged), not of the network's inputs:
+                // experiments record it as the run's result.
+                return Err(SpindleError::EngineRunaway {
+                    time_s: self.state.t_s,
+                    detail: format!(
+                        "{fired} spikes at one instant; the jumps do not bring voltages below threshold"
+                    ),
+                });
             }
             self.state.spike(&self.net, i);
             if let Some(tree) = self.tree.as_mut() {
