@@ -41,6 +41,14 @@ pub const SHIPPED_EXPERIMENTS: &[(&str, &str)] = &[
     ),
     ("cip_spiking_vs_rate_quick.toml", DEFAULT_EXPERIMENT),
     (
+        "bdp_spiking_vs_rate.toml",
+        include_str!("../../experiments/bdp_spiking_vs_rate.toml"),
+    ),
+    (
+        "sdp_spiking_vs_rate.toml",
+        include_str!("../../experiments/sdp_spiking_vs_rate.toml"),
+    ),
+    (
         "fig4_bdp.toml",
         include_str!("../../experiments/fig4_bdp.toml"),
     ),

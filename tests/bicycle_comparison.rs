@@ -1,0 +1,82 @@
+//! The bicycle comparisons in the CIP comparison's form: `comparison.json` carries the CIP
+//! comparison's keys, two seeds per σ on common random numbers, and the RMSD is that of the
+//! plant's balance angle (the combined-CoG lean: the number a sweep's rate run gives).
+
+use spindle::experiments::compare::{load_comparison, run_comparison};
+use spindle::experiments::sweep::{noise_seed, run_point, Setup};
+use std::path::Path;
+
+#[test]
+fn a_short_bdp_comparison_has_the_cip_keys_and_two_seeds_per_sigma() {
+    let mut cfg = load_comparison(Path::new("experiments/bdp_spiking_vs_rate.toml")).unwrap();
+    assert_eq!(cfg.seeds, 2, "the shipped config runs 2 seeds");
+    cfg.sigmas = vec![1e-8, 1e-7];
+    cfg.neurons = Some(vec![50]);
+    cfg.sim.warmup_s = 0.5;
+    cfg.sim.duration_s = 1.0;
+    cfg.output.raster_window_s = 0.5;
+    cfg.output.no_figures = true;
+    cfg.validate().unwrap();
+    let dir = std::env::temp_dir().join(format!("spindle-bdp-cmp-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let rows = run_comparison(&cfg, Some(&dir)).unwrap();
+
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("comparison.json")).unwrap())
+            .unwrap();
+    let json = json.as_array().unwrap();
+    assert_eq!(json.len(), 4, "2 σ × 2 seeds");
+    for row in json {
+        for key in [
+            "sigma",
+            "neurons",
+            "seed_index",
+            "rmsd_deg_rate",
+            "rmsd_deg_spiking",
+            "theta_rms_diff_deg",
+            "fell_rate",
+            "fell_spiking",
+            "rate_hz_per_layer",
+            "neurons_per_layer",
+            "cv_isi",
+            "wall_s_spiking",
+            "wall_s_rate",
+            "failed",
+            "failure",
+        ] {
+            assert!(row.get(key).is_some(), "comparison.json lacks {key}: {row}");
+        }
+        for layer in ["afferent", "recurrent", "motor"] {
+            assert!(row["neurons_per_layer"][layer].as_u64().unwrap() > 0);
+        }
+    }
+    // Grid order σ major, seed minor; seed index r has the same noise at every σ.
+    let order: Vec<(f64, usize)> = rows.iter().map(|r| (r.sigma, r.seed_index)).collect();
+    assert_eq!(order, [(1e-8, 0), (1e-8, 1), (1e-7, 0), (1e-7, 1)]);
+    for r in &rows {
+        assert_eq!(r.seed, noise_seed(cfg.seed, r.seed_index));
+    }
+    assert_ne!(rows[0].seed, rows[1].seed);
+    assert_ne!(rows[0].rmsd_deg_rate, rows[1].rmsd_deg_rate);
+    let csv = std::fs::read_to_string(dir.join("comparison.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 5);
+
+    // The rate half is the sweep's rate run on the same noise, bit for bit: the same balance
+    // angle (combined-CoG lean), not a CIP state index.
+    let exp = cfg.experiment_config();
+    let setup = Setup::new(&exp).unwrap();
+    for (i, r) in rows.iter().enumerate() {
+        let design = setup.design(&exp, r.sigma).unwrap();
+        let run = run_point(&exp, &setup, &design, i / 2, r.seed_index, r.sigma).unwrap();
+        assert_eq!(run.seed, r.seed);
+        assert!(!r.fell_rate && run.rmsd_deg > 0.0);
+        assert_eq!(
+            run.rmsd_deg.to_bits(),
+            r.rmsd_deg_rate.to_bits(),
+            "σ = {}, seed {}",
+            r.sigma,
+            r.seed_index
+        );
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
