@@ -157,6 +157,7 @@ fn a_failed_comparison_point_is_recorded_and_the_run_completes() {
 /// A short CIP sweep whose spiking half fails at the second σ.
 const SWEEP: &str = r#"
 version = 1
+kind = "sweep"
 name = "failing_spiking_half"
 [plant]
 kind = "cip"

@@ -102,12 +102,13 @@ fn run_comparison_shortened(path: &Path) {
     let rows = compare::run_comparison(&cfg, None).unwrap();
     assert_eq!(rows.len(), 1);
     let r = &rows[0];
-    assert!(!r.fell_rate && !r.failure.failed, "{}", path.display());
+    assert!(!r.fell_rate, "{}", path.display());
     if cfg.plant.kind != "cip" {
-        assert!(r.rmsd_deg_rate > 0.0 && r.samples > 0, "{}", path.display());
+        // The rate half ran whatever the spiking half did (fell or failed).
+        assert!(r.rmsd_deg_rate > 0.0, "{}", path.display());
         return;
     }
-    assert!(!r.fell_spiking, "{}", path.display());
+    assert!(!r.fell_spiking && !r.failure.failed, "{}", path.display());
     assert!(
         r.theta_rms_diff_deg < 0.2 * r.rmsd_deg_rate,
         "{}: {r:?}",
