@@ -41,6 +41,14 @@ pub const SHIPPED_EXPERIMENTS: &[(&str, &str)] = &[
     ),
     ("cip_spiking_vs_rate_quick.toml", DEFAULT_EXPERIMENT),
     (
+        "bdp_spiking_vs_rate.toml",
+        include_str!("../../experiments/bdp_spiking_vs_rate.toml"),
+    ),
+    (
+        "sdp_spiking_vs_rate.toml",
+        include_str!("../../experiments/sdp_spiking_vs_rate.toml"),
+    ),
+    (
         "fig4_bdp.toml",
         include_str!("../../experiments/fig4_bdp.toml"),
     ),
@@ -134,6 +142,9 @@ pub struct SpikingSection {
     pub sigma_stride: u32,
     #[serde(default)]
     pub sigma_max: Option<f64>,
+    /// Test aid: spiking runs that fail on purpose ([`crate::experiments::diagnostics`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub diagnostics: Option<crate::experiments::diagnostics::Diagnostics>,
     /// The spec the `network` reference resolved to when the config was loaded (`neurons`
     /// not yet applied: [`SpikingSection::network_spec`] does that).
     #[serde(skip)]
@@ -450,6 +461,9 @@ impl ExperimentConfig {
             }
             if let Some(m) = sp.sigma_max {
                 finite_positive("spiking.sigma_max", m)?;
+            }
+            if let Some(d) = &sp.diagnostics {
+                d.validate("spiking.diagnostics")?;
             }
         }
         let w = &self.sweep;

@@ -32,6 +32,7 @@
 //! [`t_stop_s`]: RecordedSpikes::t_stop_s
 
 use super::run_folder::Stage;
+use super::runner::Failure;
 use super::sweep::Setup;
 use crate::config::MAX_RASTER_SPIKES;
 use crate::control::lqg::LqgDesign;
@@ -165,6 +166,27 @@ pub struct RecordedSpikes {
     pub run_spikes_per_layer: [u64; 3],
     pub layer_sizes: [usize; 3],
     pub spikes: SpikeRecorder,
+    /// The raster run's simulation failed: no spikes, and no file is written.
+    #[serde(default)]
+    pub failure: Failure,
+}
+
+impl RecordedSpikes {
+    /// The raster point of a run whose simulation failed.
+    pub fn failed(plan: RasterPlan, of: &str, failure: Failure) -> Self {
+        RecordedSpikes {
+            raster_of: of.to_string(),
+            mode: plan.mode,
+            t_start_s: f64::NAN,
+            t_stop_s: f64::NAN,
+            fell: false,
+            truncated: false,
+            run_spikes_per_layer: [0; 3],
+            layer_sizes: [0; 3],
+            spikes: SpikeRecorder::new(),
+            failure,
+        }
+    }
 }
 
 /// A stored point of a kind with a raster: one of its own points, or the raster point.
@@ -177,6 +199,16 @@ pub enum WithSpikes<P> {
     Point(P),
 }
 
+impl<P> WithSpikes<P> {
+    /// What the point records of a failure: `own` for a kind's point, the raster point's own.
+    pub fn failure<'p>(&'p self, own: impl FnOnce(&'p P) -> &'p Failure) -> &'p Failure {
+        match self {
+            WithSpikes::Point(p) => own(p),
+            WithSpikes::Spikes(s) => &s.failure,
+        }
+    }
+}
+
 /// Splits a kind's points (grid order, the raster point last when `with_raster`) into its
 /// own points and the raster.
 pub fn split<P>(
@@ -185,6 +217,7 @@ pub fn split<P>(
 ) -> Result<(Vec<P>, Option<RecordedSpikes>)> {
     let spikes = if with_raster {
         match points.pop() {
+            Some(WithSpikes::Spikes(s)) if s.failure.failed => None,
             Some(WithSpikes::Spikes(s)) => Some(*s),
             _ => return Err(misplaced()),
         }
@@ -267,6 +300,7 @@ pub fn record(run: &RasterRun, plan: RasterPlan) -> Result<RecordedSpikes> {
         run_spikes_per_layer: [stats[0].spikes, stats[1].spikes, stats[2].spikes],
         layer_sizes,
         spikes: ctl.raster().clone(),
+        failure: Failure::default(),
     })
 }
 
