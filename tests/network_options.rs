@@ -45,9 +45,9 @@ fn the_sensitivity_metric_codes_the_most_sensitive_direction_finest_and_caps_the
     let s = stationary.norm.x_scale.clone();
     let n = s.len();
     // Stationary: T = S exactly.
-    for i in 0..n {
+    for (i, si) in s.iter().enumerate() {
         for j in 0..n {
-            let want = if i == j { s[i] } else { 0.0 };
+            let want = if i == j { *si } else { 0.0 };
             assert_eq!(stationary.coords[(i, j)], want);
         }
     }
@@ -153,7 +153,7 @@ fn lean_sd_with_afferent_code(code: &mut dyn FnMut(f64) -> f64, steps: usize) ->
         let y = (&d.c * &x)[0] + (&d.b_lo * (&mot - &fus))[0] + nz.var_s.sqrt() * g();
         let u = -(&d.k * &xh);
         let innovation = code(y) - (&d.c * &xh)[0];
-        xh = &d.a_dt * &xh + &d.b_dt * &u + &d.l.column(0) * innovation;
+        xh = &d.a_dt * &xh + &d.b_dt * &u + d.l.column(0) * innovation;
         x = &d.a_dt * &x + &d.b_dt * (&u + &mot);
         if k >= 2000 {
             sum2 += x[1] * x[1];

@@ -40,8 +40,7 @@ warmup_s = 0.5
 duration_s = 1.5
 fall_threshold_rad = 0.5
 [output]
-raster_window_s = 0.5
-raster_sigma = 1e-2   # the failed run's: the folder completes without its figure
+raster = "none"       # grid points only, so the shards' shares are known
 [diagnostics]
 engine_runaway_at_s = 1.2
 engine_runaway_sigmas = [1e-2]
@@ -181,6 +180,7 @@ seed = 5
 [output]
 psd_segment_s = 0.5
 no_figures = true
+raster = "none"
 [spiking]
 network = "small"
 neurons = 50
@@ -384,4 +384,29 @@ fn a_sweep_config_with_diagnostics_names_its_bad_field() {
         err.contains("spiking.diagnostics.engine_runaway_at_s"),
         "{err}"
     );
+}
+
+#[test]
+fn a_raster_of_the_failed_run_does_not_stop_the_comparison() {
+    let root = scratch("comparison-raster");
+    std::fs::create_dir_all(&root).unwrap();
+    let cfg = root.join("failing.toml");
+    let text = COMPARISON.replace(
+        "raster = \"none\"       # grid points only, so the shards' shares are known",
+        "raster_window_s = 0.5\nraster_sigma = 1e-2",
+    );
+    std::fs::write(&cfg, text).unwrap();
+    let out = root.join("run");
+    let stdout = spindle_run(&cfg, &out, &[]);
+    assert!(
+        stdout.contains(FAILED_KEY) && stdout.contains(REASON),
+        "{stdout}"
+    );
+    let rows: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("comparison.json")).unwrap())
+            .unwrap();
+    assert_eq!(rows.as_array().unwrap().len(), 2);
+    assert_eq!(rows[1]["failed"], true);
+    assert!(out.join("manifest.json").exists());
+    std::fs::remove_dir_all(&root).ok();
 }
