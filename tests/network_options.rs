@@ -129,11 +129,13 @@ fn options_that_do_not_apply_are_errors_naming_the_field() {
 /// Lower-body lean sd of the linear discrete closed loop on the BDP when the estimator reads
 /// y through `code` (identity: the rate reference). Noise as the design's: motor m, fusimotor
 /// f (correlated per joint) and sensory s, y = C x + B_lo(m − f) + s.
-fn lean_sd_with_afferent_code(code: &mut dyn FnMut(f64) -> f64, steps: usize) -> f64 {
+fn lean_sd_with_afferent_code(
+    d: &spindle::control::lqg::LqgDesign,
+    code: &mut dyn FnMut(f64) -> f64,
+    steps: usize,
+) -> f64 {
     use rand::SeedableRng;
     use rand_distr::{Distribution, StandardNormal};
-    let problem = Problem::bdp().unwrap().sigma(1.0).build().unwrap();
-    let d = problem.design();
     let (n, m) = (d.a_dt.nrows(), d.b_dt.ncols());
     let nz = &d.noise;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
@@ -171,8 +173,9 @@ fn the_afferent_count_code_is_noise_shaped_so_a_coarse_quantum_costs_the_bicycle
     // where a white error of the same per-period size would multiply it by tens.
     let steps = 30_000;
     let dt = 0.01;
-    let base = lean_sd_with_afferent_code(&mut |y| y, steps);
     let problem = Problem::bdp().unwrap().sigma(1.0).build().unwrap();
+    let d = problem.design();
+    let base = lean_sd_with_afferent_code(d, &mut |y| y, steps);
     let s_y = problem
         .compile(&NetworkSpec::shipped("default").unwrap())
         .unwrap()
@@ -181,6 +184,7 @@ fn the_afferent_count_code_is_noise_shaped_so_a_coarse_quantum_costs_the_bicycle
     let q = 0.03 * s_y * dt;
     let mut acc = 0.0;
     let shaped = lean_sd_with_afferent_code(
+        d,
         &mut |y| {
             acc += y * dt;
             let quanta = (acc / q).round();
@@ -195,6 +199,7 @@ fn the_afferent_count_code_is_noise_shaped_so_a_coarse_quantum_costs_the_bicycle
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
     let sd = q / dt * (2.0f64 / 12.0).sqrt();
     let white = lean_sd_with_afferent_code(
+        d,
         &mut |y| {
             let e: f64 = StandardNormal.sample(&mut rng);
             y + sd * e

@@ -784,6 +784,11 @@ fn point_key(i: usize, j: usize, r: usize) -> String {
 }
 
 impl ComparisonPrep {
+    /// Points of the (σ, N, seed) grid; the raster point, if any, is the next index.
+    fn grid(&self, cfg: &ComparisonConfig) -> usize {
+        cfg.sigmas.len() * self.neurons.len() * cfg.seeds as usize
+    }
+
     /// (σ index, N index, seed index) of point `k` (σ major, seed minor).
     fn at(&self, cfg: &ComparisonConfig, k: usize) -> (usize, usize, usize) {
         let seeds = cfg.seeds as usize;
@@ -862,8 +867,7 @@ impl Experiment for ComparisonConfig {
     }
 
     fn compute(&self, prep: &ComparisonPrep, k: usize) -> Result<WithSpikes<StoredComparison>> {
-        let grid = self.sigmas.len() * prep.neurons.len() * self.seeds as usize;
-        let raster = prep.raster.filter(|_| k == grid);
+        let raster = prep.raster.filter(|_| k == prep.grid(self));
         let (i, j, r) = match raster {
             Some((_, i, j)) => (i, j, 0),
             None => prep.at(self, k),
@@ -914,8 +918,7 @@ impl Experiment for ComparisonConfig {
         k: usize,
         failure: Failure,
     ) -> WithSpikes<StoredComparison> {
-        let grid = self.sigmas.len() * prep.neurons.len() * self.seeds as usize;
-        if let Some((plan, i, j)) = prep.raster.filter(|_| k == grid) {
+        if let Some((plan, i, j)) = prep.raster.filter(|_| k == prep.grid(self)) {
             let of = point_key(i, j, 0);
             return WithSpikes::Spikes(Box::new(RecordedSpikes::failed(plan, &of, failure)));
         }
