@@ -120,14 +120,7 @@ pub(super) struct Forest {
     stack: Vec<(u32, f64)>,
     near: Projected,
     far: Projected,
-    /// Max-heap of (root bits, neuron) kept by [`Forest::first_roots`].
-    kept: BinaryHeap<(u64, u32)>,
-    /// Min-heap of [`heap_key`]s (lower bound, node or neuron code) of [`Forest::first_roots`].
-    frontier: BinaryHeap<Reverse<u64>>,
-    /// Leaf positions of [`Forest::first_roots`] as (lower bound, position), ascending per run.
-    sorted: Vec<(f64, u32)>,
-    /// Runs of `sorted` still in the frontier: (next, end).
-    runs: Vec<(u32, u32)>,
+    scratch: RootScratch,
 }
 
 /// Orthonormal basis of the span of the unit directions `ids` (rows of `unit`, d each), as
@@ -307,10 +300,7 @@ impl Forest {
             stack: Vec::new(),
             near: Projected::default(),
             far: Projected::default(),
-            kept: BinaryHeap::new(),
-            frontier: BinaryHeap::new(),
-            sorted: Vec::new(),
-            runs: Vec::new(),
+            scratch: RootScratch::default(),
         }
     }
 
@@ -554,106 +544,171 @@ impl Forest {
             trees,
             near,
             far,
+            scratch,
+            ..
+        } = self;
+        for tree in trees.iter() {
+            near.fill(tree, z_read, norms.0);
+            far.fill(tree, v_read, norms.1);
+            let cx = RootCtx {
+                near,
+                far,
+                z_read,
+                v_read,
+                norms,
+                decay: tree.decay(q.t_rho),
+                q: &q,
+                keep: q.limits[tree.population] + 1,
+            };
+            // The planar and single-axis spans (recurrent layers, pools) compiled apart,
+            // so the per-node arithmetic has no dispatch on the dimension.
+            h = match (tree.dp, tree.d) {
+                (2, 2) => tree.roots_in::<2, 2>(&cx, scratch, h, stats, &mut exact),
+                (2, _) => tree.roots_in::<2, 0>(&cx, scratch, h, stats, &mut exact),
+                (1, _) => tree.roots_in::<1, 0>(&cx, scratch, h, stats, &mut exact),
+                _ => tree.roots_in::<0, 0>(&cx, scratch, h, stats, &mut exact),
+            };
+            out.extend(
+                scratch
+                    .kept
+                    .iter()
+                    .map(|&(bits, id)| (id, f64::from_bits(bits))),
+            );
+        }
+        h
+    }
+}
+
+/// One tree's part of a [`Forest::first_roots`] query.
+struct RootCtx<'a> {
+    near: &'a Projected,
+    far: &'a Projected,
+    z_read: &'a [f64],
+    v_read: &'a [f64],
+    norms: (f64, f64),
+    decay: f64,
+    q: &'a RootQuery<'a>,
+    /// Roots kept: the population's limit + 1.
+    keep: usize,
+}
+
+/// Heaps and runs of [`Forest::first_roots`], kept so the query does not allocate.
+#[derive(Debug, Clone, Default)]
+struct RootScratch {
+    /// Max-heap of (root bits, neuron).
+    kept: BinaryHeap<(u64, u32)>,
+    /// Min-heap of [`heap_key`]s (lower bound, node or run code).
+    frontier: BinaryHeap<Reverse<u64>>,
+    /// Leaf positions as (lower bound, position), ascending per run.
+    sorted: Vec<(f64, u32)>,
+    /// Runs of `sorted` still in the frontier: (next, end).
+    runs: Vec<(u32, u32)>,
+}
+
+impl ReadoutTree {
+    /// [`Forest::first_roots`] over this tree from the running length `h`; returns the new h
+    /// and leaves the kept roots in `sc.kept`. `DP`, `D`: the span's and the readout's
+    /// dimension when fixed at compile time, 0 for any.
+    fn roots_in<const DP: usize, const D: usize>(
+        &self,
+        cx: &RootCtx,
+        sc: &mut RootScratch,
+        h: f64,
+        stats: &mut EventStats,
+        exact: &mut impl FnMut(usize) -> Option<f64>,
+    ) -> f64 {
+        let RootScratch {
             kept,
             frontier,
             sorted,
             runs,
-            ..
-        } = self;
-        for tree in trees.iter() {
-            let keep = q.limits[tree.population] + 1;
-            let decay = tree.decay(q.t_rho);
-            near.fill(tree, z_read, norms.0);
-            far.fill(tree, v_read, norms.1);
-            kept.clear();
-            // Roots ≥ the cut cannot be among the kept ones.
-            let cut = |kept: &BinaryHeap<(u64, u32)>| {
-                if kept.len() == keep {
-                    h.min(f64::from_bits(kept.peek().expect("full").0))
-                } else {
-                    h
-                }
-            };
-            // Best first over nodes and single neurons alike (a leaf run's code has the top
-            // bit set), so exact roots are computed in the order of their lower bounds and
-            // the search stops at the first bound that cannot beat the kept ones. Keys pack
-            // the bound, rounded down to f32, above the code: one integer comparison per heap
-            // step, and a smaller lower bound is still a lower bound.
-            // A leaf's positions below the cut go into `sorted`, ascending by bound, as one
-            // run; the heap holds a run once, keyed by its next position's bound, so a leaf
-            // costs one heap entry plus one per exact root instead of one per position.
-            const RUN: u32 = 1 << 31;
-            frontier.clear();
-            sorted.clear();
-            runs.clear();
-            frontier.push(Reverse(heap_key(
-                tree.node_root(0, near, far, decay, &q),
-                0,
-            )));
-            while let Some(Reverse(key)) = frontier.pop() {
-                let c = cut(kept);
-                if f32::from_bits((key >> 32) as u32) as f64 >= c {
-                    break;
-                }
-                let code = key as u32;
-                if code & RUN != 0 {
-                    let run = (code & !RUN) as usize;
-                    let (next, end) = runs[run];
-                    let pos = sorted[next as usize].1 as usize;
-                    if next + 1 < end {
-                        runs[run].0 = next + 1;
-                        let lb = sorted[next as usize + 1].0;
-                        frontier.push(Reverse(heap_key(lb, code)));
-                    }
-                    stats.voltage_evals += 1;
-                    let id = tree.ids[pos];
-                    if let Some(r) = exact(id as usize) {
-                        if r < c {
-                            kept.push((order_bits(r), id));
-                            if kept.len() > keep {
-                                kept.pop();
-                            }
-                        }
-                    }
-                    continue;
-                }
-                stats.tree_nodes += 1;
-                let nd = &tree.nodes[code as usize];
-                if nd.left == NONE {
-                    let start = sorted.len();
-                    for pos in nd.lo..nd.hi {
-                        let lb = tree.leaf_root(pos as usize, z_read, v_read, norms, decay, &q);
-                        if lb < c {
-                            // Insertion into the run (a leaf holds at most a few).
-                            let mut k = sorted.len();
-                            sorted.push((lb, pos));
-                            while k > start && sorted[k - 1].0 > lb {
-                                sorted[k] = sorted[k - 1];
-                                k -= 1;
-                            }
-                            sorted[k] = (lb, pos);
-                        }
-                    }
-                    if sorted.len() > start {
-                        let run = runs.len() as u32;
-                        runs.push((start as u32, sorted.len() as u32));
-                        frontier.push(Reverse(heap_key(sorted[start].0, run | RUN)));
-                    }
-                } else {
-                    for child in [nd.left, nd.right] {
-                        let lb = tree.node_root(child as usize, near, far, decay, &q);
-                        if lb < c {
-                            frontier.push(Reverse(heap_key(lb, child)));
-                        }
-                    }
-                }
-            }
+        } = sc;
+        let keep = cx.keep;
+        kept.clear();
+        // Roots ≥ the cut cannot be among the kept ones.
+        let cut = |kept: &BinaryHeap<(u64, u32)>| {
             if kept.len() == keep {
-                h = h.min(f64::from_bits(kept.peek().expect("full").0));
+                h.min(f64::from_bits(kept.peek().expect("full").0))
+            } else {
+                h
             }
-            out.extend(kept.iter().map(|&(bits, id)| (id, f64::from_bits(bits))));
+        };
+        // Best first over nodes and single neurons alike (a leaf run's code has the top
+        // bit set), so exact roots are computed in the order of their lower bounds and
+        // the search stops at the first bound that cannot beat the kept ones. Keys pack
+        // the bound, rounded down to f32, above the code: one integer comparison per heap
+        // step, and a smaller lower bound is still a lower bound.
+        // A leaf's positions below the cut go into `sorted`, ascending by bound, as one
+        // run; the heap holds a run once, keyed by its next position's bound, so a leaf
+        // costs one heap entry plus one per exact root instead of one per position.
+        const RUN: u32 = 1 << 31;
+        frontier.clear();
+        sorted.clear();
+        runs.clear();
+        frontier.push(Reverse(heap_key(self.node_root::<DP>(0, cx), 0)));
+        while let Some(Reverse(key)) = frontier.pop() {
+            let c = cut(kept);
+            if f32::from_bits((key >> 32) as u32) as f64 >= c {
+                break;
+            }
+            let code = key as u32;
+            if code & RUN != 0 {
+                let run = (code & !RUN) as usize;
+                let (next, end) = runs[run];
+                let pos = sorted[next as usize].1 as usize;
+                if next + 1 < end {
+                    runs[run].0 = next + 1;
+                    let lb = sorted[next as usize + 1].0;
+                    frontier.push(Reverse(heap_key(lb, code)));
+                }
+                stats.voltage_evals += 1;
+                let id = self.ids[pos];
+                if let Some(r) = exact(id as usize) {
+                    if r < c {
+                        kept.push((order_bits(r), id));
+                        if kept.len() > keep {
+                            kept.pop();
+                        }
+                    }
+                }
+                continue;
+            }
+            stats.tree_nodes += 1;
+            let nd = &self.nodes[code as usize];
+            if nd.left == NONE {
+                let start = sorted.len();
+                for pos in nd.lo..nd.hi {
+                    let lb = self.leaf_root::<D>(pos as usize, cx);
+                    if lb < c {
+                        // Insertion into the run (a leaf holds at most a few).
+                        let mut k = sorted.len();
+                        sorted.push((lb, pos));
+                        while k > start && sorted[k - 1].0 > lb {
+                            sorted[k] = sorted[k - 1];
+                            k -= 1;
+                        }
+                        sorted[k] = (lb, pos);
+                    }
+                }
+                if sorted.len() > start {
+                    let run = runs.len() as u32;
+                    runs.push((start as u32, sorted.len() as u32));
+                    frontier.push(Reverse(heap_key(sorted[start].0, run | RUN)));
+                }
+            } else {
+                for child in [nd.left, nd.right] {
+                    let lb = self.node_root::<DP>(child as usize, cx);
+                    if lb < c {
+                        frontier.push(Reverse(heap_key(lb, child)));
+                    }
+                }
+            }
         }
-        h
+        if kept.len() == keep {
+            h.min(f64::from_bits(kept.peek().expect("full").0))
+        } else {
+            h
+        }
     }
 }
 
@@ -849,10 +904,20 @@ impl ReadoutTree {
     /// Upper bound of every scaled margin in node k, for z̃ as `z` holds it.
     #[inline]
     fn node_bound(&self, k: usize, z: &Projected, decay: f64) -> f64 {
+        match self.dp {
+            2 => self.node_bound_in::<2>(k, z, decay),
+            1 => self.node_bound_in::<1>(k, z, decay),
+            _ => self.node_bound_in::<0>(k, z, decay),
+        }
+    }
+
+    /// [`Self::node_bound`] for a span of dimension `DP` (0: any, read from the tree).
+    #[inline(always)]
+    fn node_bound_in<const DP: usize>(&self, k: usize, z: &Projected, decay: f64) -> f64 {
         let nd = &self.nodes[k];
         // Traces are lowered by 1e-12 relative so rounding cannot make the bound too tight.
         let offset = nd.theta_min + decay * nd.trace_min * (1.0 - 1e-12);
-        self.cone_max(k, z) - offset
+        self.cone_max::<DP>(k, z) - offset
     }
 
     /// Upper bound of uᵀv over the node's unit directions u, for v as `v` holds it:
@@ -860,11 +925,10 @@ impl ReadoutTree {
     /// or (in a plane) a square root: ‖v‖cos(β − α) = (ĉᵀv)cos α + ‖v‖sin β·sin α, and
     /// ‖v‖sin β is the part of v off the axis, a cross product when d_p = 2.
     #[inline(always)]
-    fn cone_max(&self, k: usize, v: &Projected) -> f64 {
+    fn cone_max<const DP: usize>(&self, k: usize, v: &Projected) -> f64 {
         let nd = &self.nodes[k];
         let slack = v.slack;
-        // The planar and single-axis spans (recurrent layers, pools) without loops.
-        let (along, off) = match self.dp {
+        let (along, off) = match DP {
             2 => {
                 let c = &self.centers[2 * k..2 * k + 2];
                 let (c0, c1) = (c[0], c[1]);
@@ -872,7 +936,8 @@ impl ReadoutTree {
                 (c0 * z0 + c1 * z1, (c0 * z1 - c1 * z0).abs())
             }
             1 => (self.centers[k] * v.zp[0], 0.0),
-            dp => {
+            _ => {
+                let dp = self.dp;
                 let c = &self.centers[k * dp..(k + 1) * dp];
                 let along: f64 = c.iter().zip(&v.zp).map(|(a, b)| a * b).sum();
                 if along >= v.zpn * nd.cos_a {
@@ -888,37 +953,57 @@ impl ReadoutTree {
     }
 
     /// Lower bound of the own roots (see `EventSim::own_root`) over node k.
-    #[inline]
-    fn node_root(&self, k: usize, z: &Projected, v: &Projected, decay: f64, q: &RootQuery) -> f64 {
-        let m = self.node_bound(k, z, decay) + q.slack;
-        let s = self.cone_max(k, v) + self.lambda * decay * self.nodes[k].trace_max * (1.0 + 1e-12);
+    #[inline(always)]
+    fn node_root<const DP: usize>(&self, k: usize, cx: &RootCtx) -> f64 {
+        let q = cx.q;
+        let m = self.node_bound_in::<DP>(k, cx.near, cx.decay) + q.slack;
+        let s = self.cone_max::<DP>(k, cx.far)
+            + self.lambda * cx.decay * self.nodes[k].trace_max * (1.0 + 1e-12);
         quadratic_root(m.min(0.0), s, q.curv) * (1.0 - 1e-9)
     }
 
     /// Lower bound of neuron `pos`'s own root from its leaf data (no exponential).
-    #[inline]
-    fn leaf_root(
-        &self,
-        pos: usize,
-        z_read: &[f64],
-        v_read: &[f64],
-        norms: (f64, f64),
-        decay: f64,
-        q: &RootQuery,
-    ) -> f64 {
-        let u = &self.dirs[pos * self.d..(pos + 1) * self.d];
-        let m = self.leaf_score(pos, z_read, decay) + 1e-12 * norms.0 + q.slack;
-        let s = u.iter().zip(v_read).map(|(a, b)| a * b).sum::<f64>()
-            + 1e-12 * norms.1
+    #[inline(always)]
+    fn leaf_root<const D: usize>(&self, pos: usize, cx: &RootCtx) -> f64 {
+        let (q, decay) = (cx.q, cx.decay);
+        let m = self.leaf_score_in::<D>(pos, cx.z_read, decay) + 1e-12 * cx.norms.0 + q.slack;
+        let s = dot_in::<D>(self.dir::<D>(pos), cx.v_read)
+            + 1e-12 * cx.norms.1
             + self.lambda * decay * self.trace[pos] * (1.0 + 1e-12);
         quadratic_root(m.min(0.0), s, q.curv) * (1.0 - 1e-9)
     }
 
     #[inline]
     fn leaf_score(&self, pos: usize, z_read: &[f64], decay: f64) -> f64 {
-        let u = &self.dirs[pos * self.d..(pos + 1) * self.d];
-        u.iter().zip(z_read).map(|(a, b)| a * b).sum::<f64>()
+        self.leaf_score_in::<0>(pos, z_read, decay)
+    }
+
+    /// [`Self::leaf_score`] for readouts of dimension `D` (0: any).
+    #[inline(always)]
+    fn leaf_score_in<const D: usize>(&self, pos: usize, z_read: &[f64], decay: f64) -> f64 {
+        dot_in::<D>(self.dir::<D>(pos), z_read)
             - self.theta[pos]
             - decay * self.trace[pos] * (1.0 - 1e-12)
     }
+
+    /// Unit direction of position `pos` (full coordinates).
+    #[inline(always)]
+    fn dir<const D: usize>(&self, pos: usize) -> &[f64] {
+        let d = if D > 0 { D } else { self.d };
+        &self.dirs[pos * d..(pos + 1) * d]
+    }
+}
+
+/// uᵀv summed left to right, unrolled when the length `D` is fixed (0: any length).
+#[inline(always)]
+fn dot_in<const D: usize>(u: &[f64], v: &[f64]) -> f64 {
+    if D == 0 {
+        return u.iter().zip(v).map(|(a, b)| a * b).sum();
+    }
+    let (u, v) = (&u[..D], &v[..D]);
+    // −0 + x = x: the same sum as the iterator's.
+    u[1..]
+        .iter()
+        .zip(&v[1..])
+        .fold(u[0] * v[0], |s, (a, b)| s + a * b)
 }
