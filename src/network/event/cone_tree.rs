@@ -506,6 +506,18 @@ fn heap_key(lb: f64, code: u32) -> u64 {
     ((f.to_bits() as u64) << 32) | code as u64
 }
 
+/// Index of the smallest bound in a non-empty run (the first of equals).
+#[inline]
+fn min_bound(run: &[(f64, u32)]) -> usize {
+    let mut best = 0;
+    for (k, e) in run.iter().enumerate().skip(1) {
+        if e.0 < run[best].0 {
+            best = k;
+        }
+    }
+    best
+}
+
 /// Bits of a root (≥ 0 or −0) that order as the numbers do: −0 becomes +0.
 #[inline]
 fn order_bits(r: f64) -> u64 {
@@ -599,7 +611,8 @@ struct RootScratch {
     kept: BinaryHeap<(u64, u32)>,
     /// Min-heap of [`heap_key`]s (lower bound, node or run code).
     frontier: BinaryHeap<Reverse<u64>>,
-    /// Leaf positions as (lower bound, position), ascending per run.
+    /// Leaf positions as (lower bound, position), per run: the run's next position first,
+    /// the rest in any order.
     sorted: Vec<(f64, u32)>,
     /// Runs of `sorted` still in the frontier: (next, end).
     runs: Vec<(u32, u32)>,
@@ -638,8 +651,8 @@ impl ReadoutTree {
         // the search stops at the first bound that cannot beat the kept ones. Keys pack
         // the bound, rounded down to f32, above the code: one integer comparison per heap
         // step, and a smaller lower bound is still a lower bound.
-        // A leaf's positions below the cut go into `sorted`, ascending by bound, as one
-        // run; the heap holds a run once, keyed by its next position's bound, so a leaf
+        // A leaf's positions below the cut go into `sorted` as one run, its smallest bound
+        // first; the heap holds a run once, keyed by its next position's bound, so a leaf
         // costs one heap entry plus one per exact root instead of one per position.
         const RUN: u32 = 1 << 31;
         frontier.clear();
@@ -658,8 +671,10 @@ impl ReadoutTree {
                 let pos = sorted[next as usize].1 as usize;
                 if next + 1 < end {
                     runs[run].0 = next + 1;
-                    let lb = sorted[next as usize + 1].0;
-                    frontier.push(Reverse(heap_key(lb, code)));
+                    let rest = &mut sorted[next as usize + 1..end as usize];
+                    let first = min_bound(rest);
+                    rest.swap(0, first);
+                    frontier.push(Reverse(heap_key(rest[0].0, code)));
                 }
                 stats.voltage_evals += 1;
                 let id = self.ids[pos];
@@ -680,17 +695,15 @@ impl ReadoutTree {
                 for pos in nd.lo..nd.hi {
                     let lb = self.leaf_root::<D>(pos as usize, cx);
                     if lb < c {
-                        // Insertion into the run (a leaf holds at most a few).
-                        let mut k = sorted.len();
                         sorted.push((lb, pos));
-                        while k > start && sorted[k - 1].0 > lb {
-                            sorted[k] = sorted[k - 1];
-                            k -= 1;
-                        }
-                        sorted[k] = (lb, pos);
                     }
                 }
                 if sorted.len() > start {
+                    // Only the run's smallest bound goes first; the rest stay unsorted
+                    // (most runs are cut before their second position is needed).
+                    let run = &mut sorted[start..];
+                    let first = min_bound(run);
+                    run.swap(0, first);
                     let run = runs.len() as u32;
                     runs.push((start as u32, sorted.len() as u32));
                     frontier.push(Reverse(heap_key(sorted[start].0, run | RUN)));
