@@ -37,7 +37,10 @@
 //! graze shorter than that can be.
 //!
 //! **Instants.** At a spike time the eligible neuron furthest above threshold fires, its jump
-//! is applied, and all neurons are checked again, until none is at or above threshold.
+//! is applied, and all neurons are checked again, until none is at or above threshold. At a
+//! crossing located by refinement the first pick is among the substep's candidates: every
+//! other neuron is proven below threshold over the whole substep (unless a refractory period
+//! ends at that instant, when the tree is asked as always).
 //!
 //! **Candidate search.** [`CandidateSearch::Scan`] evaluates all N voltages (O(N·d));
 //! [`CandidateSearch::Tree`] keeps one cone tree per population over the unit readout
@@ -155,6 +158,9 @@ pub struct EventSim {
     many_candidates: bool,
     /// The last substep proved every eligible neuron below threshold at its end.
     end_proven: bool,
+    /// The last substep ended at a crossing located by `refine`: every eligible neuron off
+    /// `cand` is proven below threshold there, so the instant's first pick is from `cand`.
+    fired_from_list: bool,
     /// (bits of the time its refractory period ends, neuron), earliest first.
     refractory_ends: BinaryHeap<Reverse<(u64, u32)>>,
     // Scratch, so the inner loop does not allocate.
@@ -304,6 +310,7 @@ impl EventSim {
             t_step_s: 0.0,
             many_candidates: false,
             end_proven: false,
+            fired_from_list: false,
             refractory_ends: BinaryHeap::new(),
         })
     }
@@ -336,17 +343,21 @@ impl EventSim {
     }
 
     /// Ends the refractory periods that are over by t (the tree's eligibility flags follow).
-    fn release(&mut self, t: f64) {
+    /// Returns whether any ended.
+    fn release(&mut self, t: f64) -> bool {
+        let mut any = false;
         while let Some(&Reverse((bits, i))) = self.refractory_ends.peek() {
             if f64::from_bits(bits) > t {
                 break;
             }
             self.refractory_ends.pop();
+            any = true;
             if let Some(tree) = self.tree.as_mut() {
                 let i = i as usize;
                 tree.set_eligible(i, self.state.eligible(&self.net, i, t));
             }
         }
+        any
     }
 
     pub fn network(&self) -> &LatentNetwork {
@@ -389,6 +400,7 @@ impl EventSim {
         }
         // Inputs, masks or the state may have changed since the last call.
         self.end_proven = false;
+        self.fired_from_list = false;
         loop {
             // A substep that proved everyone below threshold at its end needs no check there.
             if !self.end_proven {
@@ -425,7 +437,9 @@ impl EventSim {
     fn fire_instant(&mut self, mut rec: Option<&mut SpikeRecorder>) -> Result<()> {
         let cap = self.max_spikes_per_instant();
         let mut fired = 0usize;
-        self.release(self.state.t_s);
+        // A neuron released now is not on the list.
+        let released = self.release(self.state.t_s);
+        let mut from_list = std::mem::take(&mut self.fired_from_list) && !released;
         loop {
             self.update_z_read();
             let best = match self.opts.search {
@@ -433,8 +447,11 @@ impl EventSim {
                     self.stats.voltage_evals += self.net.neurons() as u64;
                     furthest_above_scan(&self.net, &self.state, &self.z_read)
                 }
+                CandidateSearch::Tree if from_list => self.furthest_above_list(),
                 CandidateSearch::Tree => self.furthest_above_tree(),
             };
+            // After the first spike the jumps can lift anyone: the tree decides.
+            from_list = false;
             let Some((i, _)) = best else { break };
             if fired >= cap {
                 // A failure of this run (its state diverged), not of the network's inputs:
@@ -467,6 +484,26 @@ impl EventSim {
             self.stats.instants += 1;
         }
         Ok(())
+    }
+
+    /// [`Self::furthest_above_tree`] when only `cand` can be at or above threshold (the
+    /// others proven below by the substep that located this crossing): the same answer.
+    fn furthest_above_list(&mut self) -> Option<(usize, f64)> {
+        let (net, state, z_read) = (&self.net, &self.state, &self.z_read);
+        let t = state.t_s;
+        let mut best: Option<(usize, f64)> = None;
+        self.stats.voltage_evals += self.cand.len() as u64;
+        for &c in &self.cand {
+            let i = c as usize;
+            if !state.eligible(net, i, t) {
+                continue;
+            }
+            let ex = state.voltage(net, z_read, i) - net.thresholds()[i];
+            if ex >= 0.0 && best.is_none_or(|(bi, bx)| ex > bx || (ex == bx && i < bi)) {
+                best = Some((i, ex));
+            }
+        }
+        best
     }
 
     /// The eligible neuron furthest above threshold (largest V_i − T_i ≥ 0, ties to the lowest
@@ -592,10 +629,11 @@ impl EventSim {
             }
         } else if !self.cand.is_empty() {
             self.stats.refined_substeps += 1;
-            if let Some(tf) = self.refine(t, t_new, h) {
+            if let Some(tf) = self.refine(t, t_new, h, wn) {
                 self.state.z.copy_from(&self.z_fire);
                 self.state.t_s = tf;
                 self.end_proven = false;
+                self.fired_from_list = true;
                 return;
             }
         }
@@ -870,16 +908,26 @@ impl EventSim {
     /// advance. Near a crossing this is a Newton step from the safe side and converges
     /// quadratically; once the safe advance is below `time_tol_s` the state is moved by
     /// `time_tol_s` and fires there if some candidate is at or above threshold.
-    fn refine(&mut self, t: f64, t_stop: f64, h: f64) -> Option<f64> {
+    ///
+    /// `wn` = ‖w‖ at the substep's start, where `w`, `v_read` and `z_read` still hold that
+    /// state's numbers: the first iteration reuses them.
+    fn refine(&mut self, t: f64, t_stop: f64, h: f64, wn: f64) -> Option<f64> {
         let tol = self.opts.time_tol_s;
         let phi = self.net.f_norm();
         let t_end = t + h;
         let mut s = t;
         self.states[0].copy_from(&self.state.z);
+        let mut wn = Some(wn);
         loop {
             self.stats.root_iters += 1;
-            let (wn, _) = self.velocity(Some(0));
-            Self::read(&self.basis, &self.states[0], &mut self.z_read);
+            let wn = match wn.take() {
+                Some(wn) => wn,
+                None => {
+                    let (wn, _) = self.velocity(Some(0));
+                    Self::read(&self.basis, &self.states[0], &mut self.z_read);
+                    wn
+                }
+            };
             let rem = t_end - s;
             let curv = self.net.uf_norm() * wn * (phi * rem).exp() * (1.0 + 1e-9);
             let slack = 1e-12 * kernels::norm(self.z_read.as_slice());
