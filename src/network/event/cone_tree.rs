@@ -692,18 +692,20 @@ impl ReadoutTree {
             let nd = &self.nodes[code as usize];
             if nd.left == NONE {
                 let start = sorted.len();
+                let mut first = start;
                 for pos in nd.lo..nd.hi {
                     let lb = self.leaf_root::<D>(pos as usize, cx);
                     if lb < c {
+                        if sorted.len() > start && lb < sorted[first].0 {
+                            first = sorted.len();
+                        }
                         sorted.push((lb, pos));
                     }
                 }
                 if sorted.len() > start {
                     // Only the run's smallest bound goes first; the rest stay unsorted
                     // (most runs are cut before their second position is needed).
-                    let run = &mut sorted[start..];
-                    let first = min_bound(run);
-                    run.swap(0, first);
+                    sorted.swap(start, first);
                     let run = runs.len() as u32;
                     runs.push((start as u32, sorted.len() as u32));
                     frontier.push(Reverse(heap_key(sorted[start].0, run | RUN)));

@@ -161,6 +161,8 @@ pub struct EventSim {
     /// The last substep ended at a crossing located by `refine`: every eligible neuron off
     /// `cand` is proven below threshold there, so the instant's first pick is from `cand`.
     fired_from_list: bool,
+    /// `z_read` is Uᵀz of the current state (an instant's last check read it, nothing moved).
+    z_read_current: bool,
     /// (bits of the time its refractory period ends, neuron), earliest first.
     refractory_ends: BinaryHeap<Reverse<(u64, u32)>>,
     // Scratch, so the inner loop does not allocate.
@@ -311,6 +313,7 @@ impl EventSim {
             many_candidates: false,
             end_proven: false,
             fired_from_list: false,
+            z_read_current: false,
             refractory_ends: BinaryHeap::new(),
         })
     }
@@ -401,6 +404,7 @@ impl EventSim {
         // Inputs, masks or the state may have changed since the last call.
         self.end_proven = false;
         self.fired_from_list = false;
+        self.z_read_current = false;
         loop {
             // A substep that proved everyone below threshold at its end needs no check there.
             if !self.end_proven {
@@ -452,7 +456,10 @@ impl EventSim {
             };
             // After the first spike the jumps can lift anyone: the tree decides.
             from_list = false;
-            let Some((i, _)) = best else { break };
+            let Some((i, _)) = best else {
+                self.z_read_current = true;
+                break;
+            };
             if fired >= cap {
                 // A failure of this run (its state diverged), not of the network's inputs:
                 // experiments record it as the run's result.
@@ -593,7 +600,9 @@ impl EventSim {
         let h_lim = t_stop - t;
         let full = h_lim.min(self.h0);
 
-        self.update_z_read();
+        if !std::mem::take(&mut self.z_read_current) {
+            self.update_z_read();
+        }
         let (wn, _) = self.velocity(None);
         let phi = self.net.f_norm();
         // Bounds the second derivative of the readout over any τ ≤ full (φ·full ≤ 1).
