@@ -163,6 +163,8 @@ pub struct EventSim {
     fired_from_list: bool,
     /// `z_read` is Uᵀz of the current state (an instant's last check read it, nothing moved).
     z_read_current: bool,
+    /// `w` is F z + b of the current state (the last velocity was taken there).
+    w_current: bool,
     /// (bits of the time its refractory period ends, neuron), earliest first.
     refractory_ends: BinaryHeap<Reverse<(u64, u32)>>,
     // Scratch, so the inner loop does not allocate.
@@ -314,6 +316,7 @@ impl EventSim {
             end_proven: false,
             fired_from_list: false,
             z_read_current: false,
+            w_current: false,
             refractory_ends: BinaryHeap::new(),
         })
     }
@@ -570,6 +573,7 @@ impl EventSim {
 
     /// w = F z + b for z = `z`, returns (‖w‖, ‖Uᵀw‖).
     fn velocity(&mut self, z_index: Option<usize>) -> (f64, f64) {
+        self.w_current = z_index.is_none();
         let z = match z_index {
             Some(k) => &self.states[k],
             None => &self.state.z,
@@ -646,7 +650,14 @@ impl EventSim {
                 return;
             }
         }
-        self.flow.advance(&mut self.state.z, &self.b, h);
+        if self.w_current {
+            // No refinement or bisection moved `w` off the substep's start: the series
+            // starts from it, as it would from its own product.
+            self.flow
+                .advance_from(&mut self.state.z, &self.b, h, self.w.as_slice());
+        } else {
+            self.flow.advance(&mut self.state.z, &self.b, h);
+        }
         self.state.t_s = t_new;
     }
 
