@@ -658,8 +658,31 @@ impl ReadoutTree {
         frontier.clear();
         sorted.clear();
         runs.clear();
-        frontier.push(Reverse(heap_key(self.node_root::<DP>(0, cx), 0)));
-        while let Some(Reverse(key)) = frontier.pop() {
+        // The smallest key offered since the last pop waits in `queued` instead of the heap:
+        // a descent's best child is usually taken next, and then costs no heap step. Keys are
+        // distinct, so the order of expansion is the heap's.
+        let mut queued = Some(heap_key(self.node_root::<DP>(0, cx), 0));
+        let offer = |queued: &mut Option<u64>, frontier: &mut BinaryHeap<Reverse<u64>>, k: u64| {
+            match queued {
+                Some(n) if *n <= k => frontier.push(Reverse(k)),
+                Some(n) => {
+                    frontier.push(Reverse(*n));
+                    *n = k;
+                }
+                None => *queued = Some(k),
+            }
+        };
+        loop {
+            let key = match queued.take() {
+                Some(k) => match frontier.peek_mut() {
+                    Some(mut top) if top.0 < k => std::mem::replace(&mut *top, Reverse(k)).0,
+                    _ => k,
+                },
+                None => match frontier.pop() {
+                    Some(Reverse(k)) => k,
+                    None => break,
+                },
+            };
             let c = cut(kept);
             if f32::from_bits((key >> 32) as u32) as f64 >= c {
                 break;
@@ -674,7 +697,7 @@ impl ReadoutTree {
                     let rest = &mut sorted[next as usize + 1..end as usize];
                     let first = min_bound(rest);
                     rest.swap(0, first);
-                    frontier.push(Reverse(heap_key(rest[0].0, code)));
+                    offer(&mut queued, frontier, heap_key(rest[0].0, code));
                 }
                 stats.voltage_evals += 1;
                 let id = self.ids[pos];
@@ -708,13 +731,13 @@ impl ReadoutTree {
                     sorted.swap(start, first);
                     let run = runs.len() as u32;
                     runs.push((start as u32, sorted.len() as u32));
-                    frontier.push(Reverse(heap_key(sorted[start].0, run | RUN)));
+                    offer(&mut queued, frontier, heap_key(sorted[start].0, run | RUN));
                 }
             } else {
                 for child in [nd.left, nd.right] {
                     let lb = self.node_root::<DP>(child as usize, cx);
                     if lb < c {
-                        frontier.push(Reverse(heap_key(lb, child)));
+                        offer(&mut queued, frontier, heap_key(lb, child));
                     }
                 }
             }
