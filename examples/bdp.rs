@@ -5,7 +5,7 @@
 use spindle::Problem;
 
 pub fn main() -> spindle::Result<()> {
-    // The bicycle network costs about 2 s of CPU per simulated second: a short run.
+    // The bicycle network costs about 3 s of CPU per simulated second: a short run.
     let problem = Problem::bdp()?
         .sigma(1e-8)
         .warmup_s(0.5)

@@ -80,3 +80,57 @@ fn a_short_bdp_comparison_has_the_cip_keys_and_two_seeds_per_sigma() {
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// Both bicycles at two σ a decade apart on the same noise: the spiking controller (the
+/// shipped bicycle network, innovation-coding afferents) stays upright, and its RMSD is close
+/// to the rate controller's. The bounds guard against the previous network (resolution 0.002:
+/// typically 3–5×), they are not the 1.25× target: over the shipped comparisons' 4 s windows
+/// the geometric-mean ratio is 1.24 (95 % CI 1.05–1.46) on the BDP and 1.33 (1.13–1.56) on the
+/// SDP, single windows 0.5–3.1. Measured here (8 s): BDP 1.23, 1.43; SDP 1.57, 2.84.
+#[test]
+fn the_bicycle_network_balances_both_bicycles_close_to_the_rate_rmsd() {
+    for (kind, sigmas) in [("bdp", [1e-8, 1e-7]), ("sdp", [1e-7, 1e-6])] {
+        let path = format!("experiments/{kind}_spiking_vs_rate.toml");
+        let mut cfg = load_comparison(Path::new(&path)).unwrap();
+        cfg.sigmas = sigmas.to_vec();
+        cfg.seeds = 1;
+        cfg.sim.warmup_s = 2.0;
+        cfg.sim.duration_s = 8.0;
+        cfg.output.raster = spindle::experiments::raster::RasterMode::None;
+        cfg.output.no_figures = true;
+        cfg.validate().unwrap();
+        let mut log_sum = 0.0;
+        for r in run_comparison(&cfg, None).unwrap() {
+            assert!(!r.fell_rate && !r.fell_spiking, "{kind} σ = {}", r.sigma);
+            let ratio = r.rmsd_deg_spiking / r.rmsd_deg_rate;
+            eprintln!("{kind} σ = {}: spiking/rate RMSD {ratio:.3}", r.sigma);
+            assert!(ratio <= 3.5, "{kind} σ = {}: {ratio}", r.sigma);
+            log_sum += ratio.ln();
+        }
+        let geo = (log_sum / 2.0).exp();
+        assert!(geo <= 2.2, "{kind}: geometric-mean ratio {geo}");
+    }
+}
+
+/// The same code spread over 1600 recurrent neurons keeps every layer's mean rate under
+/// 100 Hz (the 200-neuron network's recurrent layer fires at ≈ 750 Hz).
+#[test]
+fn the_large_bicycle_network_keeps_every_layer_under_100_hz() {
+    let mut cfg = load_comparison(Path::new("experiments/bdp_spiking_vs_rate.toml")).unwrap();
+    cfg.network = "bicycle_large".into();
+    cfg.network_spec = Some(spindle::network::spec::NetworkSpec::shipped("bicycle_large").unwrap());
+    cfg.sigmas = vec![1e-8];
+    cfg.seeds = 1;
+    cfg.sim.warmup_s = 0.5;
+    cfg.sim.duration_s = 1.5;
+    cfg.output.raster = spindle::experiments::raster::RasterMode::None;
+    cfg.output.no_figures = true;
+    cfg.validate().unwrap();
+    let r = &run_comparison(&cfg, None).unwrap()[0];
+    assert!(!r.fell_spiking);
+    assert_eq!(r.neurons_per_layer["recurrent"], 1600);
+    for (layer, hz) in &r.rate_hz_per_layer {
+        assert!(*hz > 1.0 && *hz <= 100.0, "{layer}: {hz} Hz");
+    }
+    assert!(r.rmsd_deg_spiking / r.rmsd_deg_rate <= 1.5);
+}

@@ -75,12 +75,13 @@ fn spiking_rmsd_falls_with_sigma_on_both_bicycles_beside_the_rate_controller() {
         );
         assert!(rate(1e-7) > 3.0 * rate(1e-9));
         // Same noise, a network compiled from the same design: within a factor (measured on
-        // these 4 s runs: BDP 1.9 and 2.7, SDP 11 and 3.3; the SDP's rate RMSD at 1e-9 is
+        // these 4 s runs: BDP 1.6 and 1.5, SDP 3.6 and 2.4; the SDP's rate RMSD at 1e-9 is
         // unusually small).
         for (s, v) in sig.iter().zip(&spk) {
             let ratio = v / rate(*s);
+            eprintln!("{kind} σ = {s}: spiking/rate RMSD {ratio:.2}");
             assert!(
-                (0.5..20.0).contains(&ratio),
+                (0.5..5.0).contains(&ratio),
                 "{kind}: spiking/rate RMSD at σ = {s}: {ratio}"
             );
         }

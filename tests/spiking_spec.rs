@@ -14,7 +14,7 @@ fn every_shipped_spec_parses_and_sizes_grow() {
         assert_eq!(s.scaling, Scaling::Fixed);
         assert!(matches!(s.mode, SimMode::Event { .. }));
         // The CIP sizes grow; the bicycle spec is a separate line (innovation afferents).
-        let bicycle = *name == "bicycle";
+        let bicycle = name.starts_with("bicycle");
         assert_eq!(
             s.afferent_code,
             if bicycle {

@@ -60,6 +60,10 @@ pub const SHIPPED_NETWORKS: &[(&str, &str)] = &[
     ("default", include_str!("../../networks/default.toml")),
     ("large", include_str!("../../networks/large.toml")),
     ("bicycle", include_str!("../../networks/bicycle.toml")),
+    (
+        "bicycle_large",
+        include_str!("../../networks/bicycle_large.toml"),
+    ),
 ];
 
 /// How decoder norms follow the layer size.
