@@ -26,7 +26,9 @@ pub fn spec_of(cfg: &ExperimentConfig) -> Result<Option<NetworkSpec>> {
 /// Estimated core-seconds of one spiking closed loop per simulated second on `plant`.
 ///
 /// Cost model, calibrated on this engine by the CIP scaling study (σ = 1e-2, default network,
-/// 15 (rule, N) rows from N = 10 to 100 000) and the bicycle network (N = 200 at ‖Γ‖ = 0.002):
+/// 15 (rule, N) rows from N = 10 to 100 000) and the bicycle network at N = 200, ‖Γ‖ = 0.002
+/// (at today's 5e-4 the bicycles fire 1.6×, not 4×, the spikes of 0.002, so the plan
+/// overestimates them):
 /// - spikes per second per layer ≈ k / (its decoder norm): k = 21 recurrent, 231 afferent,
 ///   86 motor on the CIP (normalised coordinates make k independent of σ and N); the bicycles'
 ///   six-state estimator fires ≈ 8× more at the same norm;
