@@ -81,6 +81,31 @@ fn a_short_bdp_comparison_has_the_cip_keys_and_two_seeds_per_sigma() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// The shipped comparison for `kind`, one seed at `sigmas`, shortened, no raster or figures;
+/// `network` replaces the config's shipped network.
+fn one_seed(
+    kind: &str,
+    network: Option<&str>,
+    sigmas: &[f64],
+    warmup_s: f64,
+    duration_s: f64,
+) -> spindle::experiments::compare::ComparisonConfig {
+    let path = format!("experiments/{kind}_spiking_vs_rate.toml");
+    let mut cfg = load_comparison(Path::new(&path)).unwrap();
+    if let Some(name) = network {
+        cfg.network = name.into();
+        cfg.network_spec = Some(spindle::network::spec::NetworkSpec::shipped(name).unwrap());
+    }
+    cfg.sigmas = sigmas.to_vec();
+    cfg.seeds = 1;
+    cfg.sim.warmup_s = warmup_s;
+    cfg.sim.duration_s = duration_s;
+    cfg.output.raster = spindle::experiments::raster::RasterMode::None;
+    cfg.output.no_figures = true;
+    cfg.validate().unwrap();
+    cfg
+}
+
 /// Both bicycles at two σ a decade apart on the same noise: the spiking controller (the
 /// shipped bicycle network, innovation-coding afferents) stays upright, and its RMSD is close
 /// to the rate controller's. The bounds guard against the previous network (resolution 0.002:
@@ -90,15 +115,7 @@ fn a_short_bdp_comparison_has_the_cip_keys_and_two_seeds_per_sigma() {
 #[test]
 fn the_bicycle_network_balances_both_bicycles_close_to_the_rate_rmsd() {
     for (kind, sigmas) in [("bdp", [1e-8, 1e-7]), ("sdp", [1e-7, 1e-6])] {
-        let path = format!("experiments/{kind}_spiking_vs_rate.toml");
-        let mut cfg = load_comparison(Path::new(&path)).unwrap();
-        cfg.sigmas = sigmas.to_vec();
-        cfg.seeds = 1;
-        cfg.sim.warmup_s = 2.0;
-        cfg.sim.duration_s = 8.0;
-        cfg.output.raster = spindle::experiments::raster::RasterMode::None;
-        cfg.output.no_figures = true;
-        cfg.validate().unwrap();
+        let cfg = one_seed(kind, None, &sigmas, 2.0, 8.0);
         let mut log_sum = 0.0;
         for r in run_comparison(&cfg, None).unwrap() {
             assert!(!r.fell_rate && !r.fell_spiking, "{kind} σ = {}", r.sigma);
@@ -116,16 +133,7 @@ fn the_bicycle_network_balances_both_bicycles_close_to_the_rate_rmsd() {
 /// 100 Hz (the 200-neuron network's recurrent layer fires at ≈ 750 Hz).
 #[test]
 fn the_large_bicycle_network_keeps_every_layer_under_100_hz() {
-    let mut cfg = load_comparison(Path::new("experiments/bdp_spiking_vs_rate.toml")).unwrap();
-    cfg.network = "bicycle_large".into();
-    cfg.network_spec = Some(spindle::network::spec::NetworkSpec::shipped("bicycle_large").unwrap());
-    cfg.sigmas = vec![1e-8];
-    cfg.seeds = 1;
-    cfg.sim.warmup_s = 0.5;
-    cfg.sim.duration_s = 1.5;
-    cfg.output.raster = spindle::experiments::raster::RasterMode::None;
-    cfg.output.no_figures = true;
-    cfg.validate().unwrap();
+    let cfg = one_seed("bdp", Some("bicycle_large"), &[1e-8], 0.5, 1.5);
     let r = &run_comparison(&cfg, None).unwrap()[0];
     assert!(!r.fell_spiking);
     assert_eq!(r.neurons_per_layer["recurrent"], 1600);
