@@ -977,7 +977,7 @@ impl ReadoutTree {
             _ => {
                 let dp = self.dp;
                 let c = &self.centers[k * dp..(k + 1) * dp];
-                let along: f64 = c.iter().zip(&v.zp).map(|(a, b)| a * b).sum();
+                let along = dot_bound::<0>(c, &v.zp[..dp]);
                 if along >= v.zpn * nd.cos_a {
                     return v.zpn + slack;
                 }
@@ -1004,8 +1004,13 @@ impl ReadoutTree {
     #[inline(always)]
     fn leaf_root<const D: usize>(&self, pos: usize, cx: &RootCtx) -> f64 {
         let (q, decay) = (cx.q, cx.decay);
-        let m = self.leaf_score_in::<D>(pos, cx.z_read, decay) + 1e-12 * cx.norms.0 + q.slack;
-        let s = dot_in::<D>(self.dir::<D>(pos), cx.v_read)
+        let dir = self.dir::<D>(pos);
+        let m = dot_bound::<D>(dir, cx.z_read)
+            - self.theta[pos]
+            - decay * self.trace[pos] * (1.0 - 1e-12)
+            + 1e-12 * cx.norms.0
+            + q.slack;
+        let s = dot_bound::<D>(dir, cx.v_read)
             + 1e-12 * cx.norms.1
             + self.lambda * decay * self.trace[pos] * (1.0 + 1e-12);
         quadratic_root(m.min(0.0), s, q.curv) * (1.0 - 1e-9)
@@ -1030,6 +1035,24 @@ impl ReadoutTree {
         let d = if D > 0 { D } else { self.d };
         &self.dirs[pos * d..(pos + 1) * d]
     }
+}
+
+/// uᵀv for a bound that allows 1e-12·‖v‖ of rounding (‖u‖ = 1): four partial sums, so a
+/// long readout is not one chain of dependent additions. Fixed lengths as [`dot_in`].
+#[inline(always)]
+fn dot_bound<const D: usize>(u: &[f64], v: &[f64]) -> f64 {
+    if D > 0 {
+        return dot_in::<D>(u, v);
+    }
+    let n4 = u.len() / 4 * 4;
+    let mut acc = [0.0; 4];
+    for (a, b) in u[..n4].chunks_exact(4).zip(v[..n4].chunks_exact(4)) {
+        for k in 0..4 {
+            acc[k] += a[k] * b[k];
+        }
+    }
+    let tail: f64 = u[n4..].iter().zip(&v[n4..]).map(|(a, b)| a * b).sum();
+    (acc[0] + acc[2]) + (acc[1] + acc[3]) + tail
 }
 
 /// uᵀv summed left to right, unrolled when the length `D` is fixed (0: any length).
