@@ -129,16 +129,20 @@ fn the_bicycle_network_balances_both_bicycles_close_to_the_rate_rmsd() {
     }
 }
 
-/// The same code spread over 1600 recurrent neurons keeps every layer's mean rate under
-/// 100 Hz (the 200-neuron network's recurrent layer fires at ≈ 750 Hz).
+/// `bicycle_sparse` (500 neurons, sensitivity metric) keeps every layer's mean rate under
+/// 100 Hz on both bicycles and stays close to the rate RMSD (the 200-neuron uniform network's
+/// recurrent layer fires at ≈ 750 Hz). Measured here: BDP 0.93 at 79 Hz, SDP 1.46 at 25 Hz.
 #[test]
-fn the_large_bicycle_network_keeps_every_layer_under_100_hz() {
-    let cfg = one_seed("bdp", Some("bicycle_large"), &[1e-8], 0.5, 1.5);
-    let r = &run_comparison(&cfg, None).unwrap()[0];
-    assert!(!r.fell_spiking);
-    assert_eq!(r.neurons_per_layer["recurrent"], 1600);
-    for (layer, hz) in &r.rate_hz_per_layer {
-        assert!(*hz > 1.0 && *hz <= 100.0, "{layer}: {hz} Hz");
+fn the_sparse_bicycle_network_keeps_every_layer_under_100_hz() {
+    for (kind, sigma) in [("bdp", 1e-8), ("sdp", 1e-7)] {
+        let cfg = one_seed(kind, Some("bicycle_sparse"), &[sigma], 2.0, 8.0);
+        let r = &run_comparison(&cfg, None).unwrap()[0];
+        assert!(!r.fell_rate && !r.fell_spiking, "{kind}");
+        assert_eq!(r.neurons_per_layer["recurrent"], 500);
+        for (layer, hz) in &r.rate_hz_per_layer {
+            assert!(*hz > 1.0 && *hz <= 100.0, "{kind} {layer}: {hz} Hz");
+        }
+        let ratio = r.rmsd_deg_spiking / r.rmsd_deg_rate;
+        assert!(ratio <= 2.0, "{kind}: spiking/rate RMSD {ratio}");
     }
-    assert!(r.rmsd_deg_spiking / r.rmsd_deg_rate <= 1.5);
 }

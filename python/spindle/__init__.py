@@ -98,7 +98,7 @@ def compile_network(
     ----------
     plant : ``"cip"``, ``"bdp"`` or ``"sdp"`` (shipped parameters and Fig. 2 / Fig. 4 weights).
     network : a shipped spec name (``"small"``, ``"default"``, ``"large"``, ``"bicycle"``,
-        ``"bicycle_large"``),
+        ``"bicycle_sparse"``),
         a spec file path, or a dict with the spec's TOML structure; default ``"default"`` for
         the CIP and ``"bicycle"`` for the bicycles.
     sigma : noise scale σ of the design; default 1e-2 (CIP) or 1e-7 (bicycles).

@@ -61,8 +61,8 @@ pub const SHIPPED_NETWORKS: &[(&str, &str)] = &[
     ("large", include_str!("../../networks/large.toml")),
     ("bicycle", include_str!("../../networks/bicycle.toml")),
     (
-        "bicycle_large",
-        include_str!("../../networks/bicycle_large.toml"),
+        "bicycle_sparse",
+        include_str!("../../networks/bicycle_sparse.toml"),
     ),
 ];
 
