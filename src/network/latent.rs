@@ -824,20 +824,30 @@ impl Scn {
 }
 
 /// The eligible neuron furthest above threshold (largest V_i − T_i ≥ 0; ties go to the lowest
-/// index), by an O(N·d) scan. `zt` is Uᵀz at the state's time. Also returns the evaluations.
+/// index), by an O(N·d) scan. `zt` is Uᵀz at the state's time.
 pub(crate) fn furthest_above_scan(
     net: &LatentNetwork,
     state: &LatentState,
     zt: &DVector<f64>,
 ) -> Option<(usize, f64)> {
+    furthest_above_among(net, state, zt, 0..net.neurons())
+}
+
+/// [`furthest_above_scan`] over the neurons `ids` only, in any order.
+pub(crate) fn furthest_above_among(
+    net: &LatentNetwork,
+    state: &LatentState,
+    zt: &DVector<f64>,
+    ids: impl IntoIterator<Item = usize>,
+) -> Option<(usize, f64)> {
     let t = state.t_s;
     let mut best: Option<(usize, f64)> = None;
-    for i in 0..net.neurons() {
+    for i in ids {
         if !state.eligible(net, i, t) {
             continue;
         }
         let excess = state.voltage(net, zt, i) - net.thresholds[i];
-        if excess >= 0.0 && best.is_none_or(|(_, b)| excess > b) {
+        if excess >= 0.0 && best.is_none_or(|(bi, b)| excess > b || (excess == b && i < bi)) {
             best = Some((i, excess));
         }
     }

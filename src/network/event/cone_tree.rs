@@ -1005,9 +1005,7 @@ impl ReadoutTree {
     fn leaf_root<const D: usize>(&self, pos: usize, cx: &RootCtx) -> f64 {
         let (q, decay) = (cx.q, cx.decay);
         let dir = self.dir::<D>(pos);
-        let m = dot_bound::<D>(dir, cx.z_read)
-            - self.theta[pos]
-            - decay * self.trace[pos] * (1.0 - 1e-12)
+        let m = self.margin_of(pos, dot_bound::<D>(dir, cx.z_read), decay)
             + 1e-12 * cx.norms.0
             + q.slack;
         let s = dot_bound::<D>(dir, cx.v_read)
@@ -1024,9 +1022,13 @@ impl ReadoutTree {
     /// [`Self::leaf_score`] for readouts of dimension `D` (0: any).
     #[inline(always)]
     fn leaf_score_in<const D: usize>(&self, pos: usize, z_read: &[f64], decay: f64) -> f64 {
-        dot_in::<D>(self.dir::<D>(pos), z_read)
-            - self.theta[pos]
-            - decay * self.trace[pos] * (1.0 - 1e-12)
+        self.margin_of(pos, dot_in::<D>(self.dir::<D>(pos), z_read), decay)
+    }
+
+    /// Scaled margin of position `pos` given its readout uᵀz̃ (traces lowered by 1e-12).
+    #[inline(always)]
+    fn margin_of(&self, pos: usize, along: f64, decay: f64) -> f64 {
+        along - self.theta[pos] - decay * self.trace[pos] * (1.0 - 1e-12)
     }
 
     /// Unit direction of position `pos` (full coordinates).

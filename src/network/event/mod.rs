@@ -70,7 +70,9 @@ use cone_tree::{Collect, Forest, MaxQuery, RootQuery};
 use flow::Flow;
 use kernels::Mat;
 
-use super::latent::{check_input, furthest_above_scan, LatentNetwork, LatentState};
+use super::latent::{
+    check_input, furthest_above_among, furthest_above_scan, LatentNetwork, LatentState,
+};
 use crate::error::{Result, SpindleError};
 use crate::record::spikes::SpikeRecorder;
 
@@ -499,21 +501,9 @@ impl EventSim {
     /// [`Self::furthest_above_tree`] when only `cand` can be at or above threshold (the
     /// others proven below by the substep that located this crossing): the same answer.
     fn furthest_above_list(&mut self) -> Option<(usize, f64)> {
-        let (net, state, z_read) = (&self.net, &self.state, &self.z_read);
-        let t = state.t_s;
-        let mut best: Option<(usize, f64)> = None;
         self.stats.voltage_evals += self.cand.len() as u64;
-        for &c in &self.cand {
-            let i = c as usize;
-            if !state.eligible(net, i, t) {
-                continue;
-            }
-            let ex = state.voltage(net, z_read, i) - net.thresholds()[i];
-            if ex >= 0.0 && best.is_none_or(|(bi, bx)| ex > bx || (ex == bx && i < bi)) {
-                best = Some((i, ex));
-            }
-        }
-        best
+        let ids = self.cand.iter().map(|&c| c as usize);
+        furthest_above_among(&self.net, &self.state, &self.z_read, ids)
     }
 
     /// The eligible neuron furthest above threshold (largest V_i − T_i ≥ 0, ties to the lowest
