@@ -70,6 +70,11 @@ pub enum SpindleError {
     #[error("engine runaway at t = {} s: {detail}", short_time(.time_s))]
     EngineRunaway { time_s: f64, detail: String },
 
+    /// The event engine's exactness audit found a neuron past threshold that no spike
+    /// located: an engine bug, never a property of the run.
+    #[error("engine audit failed at t = {} s: {detail}", short_time(.time_s))]
+    EngineAudit { time_s: f64, detail: String },
+
     /// Reading or writing a file failed.
     #[error("I/O error on {path}: {source}")]
     Io {

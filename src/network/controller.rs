@@ -141,11 +141,12 @@ impl SpikingController {
             }
         }
         let engine = match net.spec.mode {
-            SimMode::Event { time_tol_s } => Engine::Event(Box::new(EventSim::new(
+            SimMode::Event { time_tol_s, audit } => Engine::Event(Box::new(EventSim::new(
                 net.network.clone(),
                 net.z0.clone(),
                 EventOptions {
                     time_tol_s,
+                    audit_instants: audit,
                     // Pools get their larger candidate lists from the engine's own rule.
                     ..EventOptions::default()
                 },

@@ -16,6 +16,8 @@
 //!
 //! [simulation]
 //! mode = "event"            # or "clocked" (then dt_s is required)
+//! time_tol_s = 1e-12        # event mode: spikes located to this time
+//! audit = false             # event mode: check every spike instant for a missed crossing
 //!
 //! [recurrent]
 //! neurons = 200
@@ -136,8 +138,9 @@ pub enum Efference {
 /// Event-driven or clocked simulation.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub enum SimMode {
-    /// Exact between events, spikes located to `time_tol_s`.
-    Event { time_tol_s: f64 },
+    /// Exact between events, spikes located to `time_tol_s`; `audit` checks every spike
+    /// instant for a missed crossing ([`crate::network::event::EventOptions::audit_instants`]).
+    Event { time_tol_s: f64, audit: bool },
     /// Fixed step, at most one spike per step.
     Clocked { dt_s: f64 },
 }
@@ -225,6 +228,8 @@ struct SimulationSection {
     dt_s: Option<f64>,
     #[serde(default)]
     time_tol_s: Option<f64>,
+    #[serde(default)]
+    audit: Option<bool>,
 }
 
 // Sizes are read as signed integers so that a negative size is reported against its field
@@ -371,9 +376,17 @@ impl NetworkSpec {
                 }
                 SimMode::Event {
                     time_tol_s: f.simulation.time_tol_s.unwrap_or(1e-12),
+                    audit: f.simulation.audit.unwrap_or(false),
                 }
             }
             ModeName::Clocked => {
+                if f.simulation.audit.is_some() {
+                    return Err(SpindleError::invalid(
+                        "simulation.audit",
+                        "set",
+                        "only the event mode has an exactness audit",
+                    ));
+                }
                 if let Some(t) = f.simulation.time_tol_s {
                     return Err(SpindleError::invalid(
                         "simulation.time_tol_s",
@@ -487,7 +500,7 @@ impl NetworkSpec {
         self.afferent.validate("afferent")?;
         self.motor.validate("motor")?;
         match self.mode {
-            SimMode::Event { time_tol_s } => positive("simulation.time_tol_s", time_tol_s),
+            SimMode::Event { time_tol_s, .. } => positive("simulation.time_tol_s", time_tol_s),
             SimMode::Clocked { dt_s } => positive("simulation.dt_s", dt_s),
         }
     }

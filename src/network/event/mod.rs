@@ -101,6 +101,11 @@ pub struct EventOptions {
     /// list up to 4× its largest such group + 64: those can all be near threshold at once,
     /// and the tree cannot tell them apart.
     pub max_list_candidates: usize,
+    /// Check the contract at every spike instant, before anyone fires: no eligible neuron
+    /// that was eligible just before is further above threshold than its slope over
+    /// `time_tol_s` allows. A violation (a crossing the bounds let through) is an
+    /// [`SpindleError::EngineAudit`]. Costs one scan of all neurons per instant.
+    pub audit_instants: bool,
 }
 
 impl Default for EventOptions {
@@ -111,6 +116,7 @@ impl Default for EventOptions {
             search: CandidateSearch::Tree,
             max_spikes_per_instant: 0,
             max_list_candidates: 24,
+            audit_instants: false,
         }
     }
 }
@@ -449,6 +455,9 @@ impl EventSim {
         // A neuron released now is not on the list.
         let released = self.release(self.state.t_s);
         let mut from_list = std::mem::take(&mut self.fired_from_list) && !released;
+        if self.opts.audit_instants {
+            self.audit_instant()?;
+        }
         loop {
             self.update_z_read();
             let best = match self.opts.search {
@@ -494,6 +503,44 @@ impl EventSim {
         }
         if fired > 0 {
             self.stats.instants += 1;
+        }
+        Ok(())
+    }
+
+    /// [`EventOptions::audit_instants`]: a spike is at most `time_tol_s` late, so at an
+    /// instant no neuron's scaled margin may exceed its slope times `time_tol_s` (twice that,
+    /// plus rounding), unless its refractory period ended just now (it may have risen past
+    /// threshold while refractory).
+    fn audit_instant(&self) -> Result<()> {
+        let (net, state, t) = (&self.net, &self.state, self.state.t_s);
+        let mut z_read = DVector::zeros(self.z_read.len());
+        let mut w = DVector::zeros(state.z.len());
+        let mut v_read = DVector::zeros(self.v_read.len());
+        Self::read(&self.basis, &state.z, &mut z_read);
+        self.flow
+            .velocity(state.z.as_slice(), self.b.as_slice(), w.as_mut_slice());
+        Self::read(&self.basis, &w, &mut v_read);
+        let slack = 1e-10 * (kernels::norm(z_read.as_slice()) + 1.0);
+        for i in 0..net.neurons() {
+            let refr = net.pop(i).refractory_s;
+            let released_now = refr > 0.0 && t - (state.last_spike_s(i) + refr) < 1e-9;
+            if !state.eligible(net, i, t) || released_now {
+                continue;
+            }
+            let reset = state.reset_term(net, i, t);
+            let margin = Self::margin_given_reset(net, &z_read, i, reset);
+            let nr = net.readout_norms()[i];
+            let slope =
+                readout_dot(net, i, &v_read) / nr + net.pop(i).lambda_rho_per_s * reset / nr;
+            let allowed = 2.0 * slope.max(0.0) * self.opts.time_tol_s + slack;
+            if margin > allowed {
+                return Err(SpindleError::EngineAudit {
+                    time_s: t,
+                    detail: format!(
+                        "neuron {i} is {margin:.3e} above threshold (scaled), {allowed:.3e} allowed"
+                    ),
+                });
+            }
         }
         Ok(())
     }
@@ -1075,6 +1122,55 @@ mod tests {
             if (0.2..0.6).contains(&t) && i % 3 == 0 && i != 3 {
                 panic!("silenced neuron {i} fired at {t}");
             }
+        }
+    }
+
+    /// The audit passes a correct run (refractory pools included) and catches a neuron put
+    /// past threshold behind the engine's back.
+    #[test]
+    fn the_instant_audit_passes_the_engine_and_catches_a_skipped_crossing() {
+        let n = 300;
+        let base = standard_network(n, 3).unwrap();
+        let net0 = &base.network;
+        let pops = vec![
+            Population {
+                refractory_s: 4e-3,
+                ..Population::new("refractory", 20.0, net0.populations()[0].kappa)
+            },
+            Population::new("free", 20.0, net0.populations()[0].kappa),
+        ];
+        let net = LatentNetwork::new(
+            net0.f().clone(),
+            net0.readout().clone(),
+            net0.jumps().clone(),
+            net0.thresholds().to_vec(),
+            (0..n).map(|i| (i % 2) as u8).collect(),
+            pops,
+        )
+        .unwrap();
+        let opts = EventOptions {
+            audit_instants: true,
+            ..EventOptions::default()
+        };
+        let mut sim = EventSim::new(net, base.z0.clone(), opts).unwrap();
+        sim.set_input(base.b.clone()).unwrap();
+        sim.advance(0.3, None).unwrap();
+        assert!(sim.stats().instants > 200, "{:?}", sim.stats());
+        sim.audit_instant().unwrap();
+        // Lift neuron 1 (no refractory period) a tenth of its threshold above it.
+        let i = 1;
+        let v = sim.voltages()[i];
+        let th = sim.network().thresholds()[i];
+        // dV_i/dz is column i of the readout: move z along it.
+        let g = sim.network().readout().column(i).into_owned();
+        let lift = (1.1 * th - v) / g.norm_squared();
+        sim.state.z += g * lift;
+        assert!(sim.voltages()[i] > th);
+        match sim.audit_instant() {
+            Err(SpindleError::EngineAudit { detail, .. }) => {
+                assert!(detail.contains("neuron"), "{detail}")
+            }
+            other => panic!("expected an audit failure, got {other:?}"),
         }
     }
 }
