@@ -310,8 +310,10 @@ fn pinned_spike_counts_for_a_fixed_seed() {
     );
     // A change in spikes or in cost shows up here. Re-pinned when each substep's length and
     // list came from the neurons' own crossing bounds (same spikes; 3751 → 3371 substeps,
-    // 3202 → 3828 root iterations: shorter lists, more Newton steps within them).
-    assert_eq!((ev.spikes, ev.substeps, ev.root_iters), (829, 3371, 3828));
+    // 3202 → 3828 root iterations: shorter lists, more Newton steps within them). Again when
+    // the curvature bound took UᵀFw exactly (same 829 spikes; 3371 → 3351 substeps, 3828 →
+    // 3807 root iterations).
+    assert_eq!((ev.spikes, ev.substeps, ev.root_iters), (829, 3351, 3807));
     assert_eq!(ck.spikes, 799);
 }
 

@@ -7,10 +7,13 @@
 //!
 //! ```text
 //!   first order:  ‖Uᵀ(z(s+τ) − z(s))‖ ≤ τ‖Uᵀw‖ + ‖UᵀF‖₂‖w‖(e^{φτ} − 1 − φτ)/φ²
-//!   second order: Uᵀz(s+τ) = z̃ + τUᵀw + r,  ‖r‖ ≤ Cτ²/2,  C = ‖UᵀF‖₂‖w‖e^{φh}  (τ ≤ h)
+//!   second order: Uᵀz(s+τ) = z̃ + τUᵀw + r,  ‖r‖ ≤ Cτ²/2,  (τ ≤ h)
+//!                 C = ‖UᵀFw‖ + ‖UᵀF‖₂‖w‖(e^{φh} − 1)
 //! ```
 //!
-//! (the Grönwall form (e^{φτ} − 1)/φ·‖w‖ is looser still). ρ only decays, so
+//! (the Grönwall form (e^{φτ} − 1)/φ·‖w‖ is looser still; the readout's second derivative
+//! UᵀFe^{Fσ}w is UᵀFw plus UᵀF(e^{Fσ} − I)w, so C is far below ‖UᵀF‖₂‖w‖e^{φh} when the
+//! step is short or the readout barely accelerates). ρ only decays, so
 //! −κρ_i(s+τ) ≤ −κρ_i(s+h), and κρ_i(s+τ) ≥ κρ_i(s)(1 − λτ) for a linear bound.
 //!
 //! **Step.** After the spikes of an instant, each eligible neuron's own second-order bound
@@ -155,6 +158,8 @@ pub struct EventSim {
     flow: Flow,
     /// The readout basis U for z̃ = Uᵀz.
     basis: Mat,
+    /// FᵀU, for the readout's second derivative UᵀFw at a step's start (as r dot products).
+    basis_f: Mat,
     opts: EventOptions,
     stats: EventStats,
     b: DVector<f64>,
@@ -182,6 +187,8 @@ pub struct EventSim {
     w: DVector<f64>,
     /// Uᵀw, the readout velocity.
     v_read: DVector<f64>,
+    /// UᵀFw, the readout acceleration.
+    a_read: DVector<f64>,
     /// z̃ + τUᵀw, the extrapolated readout at the far end of a step.
     z_read_far: DVector<f64>,
     /// States at the start of each bisection level (depth-first search).
@@ -290,6 +297,7 @@ impl EventSim {
         // (quiet stretches) recurs often enough to cache.
         let flow = Flow::new(&net, h0);
         let basis = Mat::new(net.basis().as_slice(), d, r);
+        let basis_f = Mat::new((net.f().transpose() * net.basis()).as_slice(), d, r);
         let tree = match opts.search {
             CandidateSearch::Tree => Some(Forest::build(&net)),
             CandidateSearch::Scan => None,
@@ -299,6 +307,7 @@ impl EventSim {
             z_read: DVector::zeros(r),
             w: DVector::zeros(d),
             v_read: DVector::zeros(r),
+            a_read: DVector::zeros(r),
             z_read_far: DVector::zeros(r),
             states: (0..80).map(|_| DVector::zeros(d)).collect(),
             cand: Vec::new(),
@@ -315,6 +324,7 @@ impl EventSim {
             state,
             flow,
             basis,
+            basis_f,
             opts,
             stats: EventStats::default(),
             tree,
@@ -608,6 +618,16 @@ impl EventSim {
             + f64::MIN_POSITIVE
     }
 
+    /// C ≥ ‖UᵀF e^{Fσ} w‖ for σ ≤ `horizon` (w = ż in `w`, ‖w‖ = `wn`): the readout's second
+    /// derivative is UᵀFw now and drifts by at most ‖UᵀF‖‖e^{Fσ} − I‖‖w‖ ≤ ‖UᵀF‖‖w‖(e^{φσ} − 1).
+    /// The 1e-10 covers the rounding of UᵀFw (its own size can be far below ‖UᵀF‖‖w‖) and
+    /// of e^x − 1, whose cancellation costs less than 1e-15 and which is cheaper than expm1.
+    fn curvature(&mut self, wn: f64, horizon: f64) -> f64 {
+        Self::read(&self.basis_f, &self.w, &mut self.a_read);
+        let drift = self.net.uf_norm() * wn * ((self.net.f_norm() * horizon).exp() - 1.0 + 1e-10);
+        (kernels::norm(self.a_read.as_slice()) + drift) * (1.0 + 1e-9)
+    }
+
     /// w = F z + b for z = `z`, returns (‖w‖, ‖Uᵀw‖).
     fn velocity(&mut self, z_index: Option<usize>) -> (f64, f64) {
         self.w_current = z_index.is_none();
@@ -645,9 +665,7 @@ impl EventSim {
             self.update_z_read();
         }
         let (wn, _) = self.velocity(None);
-        let phi = self.net.f_norm();
-        // Bounds the second derivative of the readout over any τ ≤ full (φ·full ≤ 1).
-        let curv = self.net.uf_norm() * wn * (phi * full).exp() * (1.0 + 1e-9);
+        let curv = self.curvature(wn, full);
         let slack = 1e-12 * kernels::norm(self.z_read.as_slice());
 
         // Length and list in one query: the step ends where the (limit + 1)-th neuron's own
@@ -959,7 +977,7 @@ impl EventSim {
 
     /// First crossing of a (short, complete) candidate list in [t, t+h] by conservative
     /// advancement on a second-order bound. With w = ż(s), ũ_c the unit readout and
-    /// C = ‖UᵀF‖‖w‖e^{φ(t+h−s)} bounding the readout's second derivative, the scaled margin
+    /// C (see [`Self::curvature`], horizon t+h−s) bounding the readout's second derivative, the scaled margin
     /// obeys m_c(s+τ) ≤ m_c(s) + τ(ũ_cᵀUᵀw + κρ_c λ/‖Uᵀa_c‖) + Cτ²/2 (the trace term uses
     /// e^{−x} ≥ 1 − x), so the smallest positive root over the candidates is a provably safe
     /// advance. Near a crossing this is a Newton step from the safe side and converges
@@ -970,7 +988,6 @@ impl EventSim {
     /// state's numbers: the first iteration reuses them.
     fn refine(&mut self, t: f64, t_stop: f64, h: f64, wn: f64) -> Option<f64> {
         let tol = self.opts.time_tol_s;
-        let phi = self.net.f_norm();
         let t_end = t + h;
         let mut s = t;
         self.states[0].copy_from(&self.state.z);
@@ -986,7 +1003,7 @@ impl EventSim {
                 }
             };
             let rem = t_end - s;
-            let curv = self.net.uf_norm() * wn * (phi * rem).exp() * (1.0 + 1e-9);
+            let curv = self.curvature(wn, rem);
             let slack = 1e-12 * kernels::norm(self.z_read.as_slice());
             let mut tau = f64::INFINITY;
             self.stats.voltage_evals += self.cand.len() as u64;
