@@ -102,6 +102,51 @@ pub(super) struct Sparse {
     /// dot product's accumulators) before split[j].
     start: Vec<u32>,
     split: Vec<u32>,
+    /// [`Sparse::gemv_tr`] without the accumulator array, when no column has two entries
+    /// in one accumulator (fewer than 16 rows, or sparse enough).
+    pairs: Option<Pairs>,
+}
+
+/// Each column's dot product as nalgebra sums it when every accumulator holds at most one
+/// product: the sums acc_k + acc_{k+4} (k = 0..4, empty ones left out) in order, then the
+/// tail. A pair with one product is that product (p + 0 = p).
+#[derive(Debug, Clone)]
+struct Pairs {
+    /// (row a, row b or [`SINGLE`], value a, value b), column j's at start[j]..start[j + 1].
+    terms: Vec<(u32, u32, f64, f64)>,
+    start: Vec<u32>,
+}
+
+const SINGLE: u32 = u32::MAX;
+
+impl Pairs {
+    fn new(s: &Sparse) -> Option<Self> {
+        let (mut terms, mut start) = (Vec::new(), vec![0u32]);
+        for j in 0..s.cols {
+            let mut acc: [Option<(u32, f64)>; 8] = [None; 8];
+            for &(_, i, v) in &s.entries[s.start[j] as usize..s.split[j] as usize] {
+                let slot = &mut acc[(i % 8) as usize];
+                if slot.is_some() {
+                    return None;
+                }
+                *slot = Some((i, v));
+            }
+            for k in 0..4 {
+                match (acc[k], acc[k + 4]) {
+                    (Some((a, va)), Some((b, vb))) => terms.push((a, b, va, vb)),
+                    (Some((a, va)), None) | (None, Some((a, va))) => {
+                        terms.push((a, SINGLE, va, 0.0))
+                    }
+                    (None, None) => {}
+                }
+            }
+            for &(_, i, v) in &s.entries[s.split[j] as usize..s.start[j + 1] as usize] {
+                terms.push((i, SINGLE, v, 0.0));
+            }
+            start.push(terms.len() as u32);
+        }
+        Some(Pairs { terms, start })
+    }
 }
 
 impl Sparse {
@@ -124,13 +169,16 @@ impl Sparse {
             }
             start.push(entries.len() as u32);
         }
-        Sparse {
+        let mut s = Sparse {
             rows,
             cols,
             entries,
             start,
             split,
-        }
+            pairs: None,
+        };
+        s.pairs = Pairs::new(&s);
+        s
     }
 
     /// [`gemv`] (up to the sign of exact zeros).
@@ -152,6 +200,21 @@ impl Sparse {
     #[inline]
     pub(super) fn gemv_tr(&self, y: &mut [f64], x: &[f64]) {
         debug_assert!(y.len() == self.cols && x.len() == self.rows);
+        if let Some(p) = &self.pairs {
+            for (j, yj) in y.iter_mut().enumerate() {
+                let mut res = 0.0;
+                for &(a, b, va, vb) in &p.terms[p.start[j] as usize..p.start[j + 1] as usize] {
+                    let pa = va * x[a as usize];
+                    res += if b == SINGLE {
+                        pa
+                    } else {
+                        pa + vb * x[b as usize]
+                    };
+                }
+                *yj = res;
+            }
+            return;
+        }
         for (j, yj) in y.iter_mut().enumerate() {
             let (a, m, b) = (
                 self.start[j] as usize,
@@ -231,6 +294,8 @@ mod tests {
     #[test]
     fn kernels_match_nalgebra_bit_for_bit() {
         let mut rng = ChaCha8Rng::seed_from_u64(3);
+        // gemv_tr's two paths: by pairs, and through the accumulators.
+        let mut paths = [false; 2];
         for n in 0..20 {
             for m in [1usize, 2, 3, 7, 8, 9, 17] {
                 let a = DMatrix::from_vec(n, m, random(&mut rng, n * m));
@@ -261,6 +326,7 @@ mod tests {
                 }
                 let a = DMatrix::from_vec(n, m, vals);
                 let sp = Sparse::new(a.as_slice(), n, m);
+                paths[sp.pairs.is_some() as usize] = true;
                 let x = DVector::from_vec(random(&mut rng, m));
                 let xt = DVector::from_vec(random(&mut rng, n));
                 for (alpha, beta) in [(1.0, 0.0), (1.0, 1.0), (0.37, 0.0), (2.0, 0.5)] {
@@ -285,5 +351,6 @@ mod tests {
             assert_eq!(v.norm().to_bits(), norm(v.as_slice()).to_bits());
             assert_eq!(v.amax().to_bits(), amax(v.as_slice()).to_bits());
         }
+        assert_eq!(paths, [true, true]);
     }
 }
