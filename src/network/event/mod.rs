@@ -7,26 +7,28 @@
 //!
 //! ```text
 //!   first order:  ‖Uᵀ(z(s+τ) − z(s))‖ ≤ τ‖Uᵀw‖ + ‖UᵀF‖₂‖w‖(e^{φτ} − 1 − φτ)/φ²
-//!   second order: Uᵀz(s+τ) = z̃ + τUᵀw + r,  ‖r‖ ≤ Cτ²/2,  (τ ≤ h)
-//!                 C = ‖UᵀFw‖ + ‖UᵀF‖₂‖w‖(e^{φh} − 1)
+//!   second order: ũᵀUᵀz(s+τ) ≤ ũᵀz̃ + τũᵀUᵀw + C(ũ)τ²/2  for unit ũ, τ ≤ h,
+//!                 C(ũ) = ũᵀUᵀFw + δ,  δ = ‖UᵀF‖₂‖w‖(e^{φh} − 1)
 //! ```
 //!
-//! (the Grönwall form (e^{φτ} − 1)/φ·‖w‖ is looser still; the readout's second derivative
-//! UᵀFe^{Fσ}w is UᵀFw plus UᵀF(e^{Fσ} − I)w, so C is far below ‖UᵀF‖₂‖w‖e^{φh} when the
-//! step is short or the readout barely accelerates). ρ only decays, so
+//! (the Grönwall form (e^{φτ} − 1)/φ·‖w‖ is looser still). The readout's second derivative
+//! UᵀFe^{Fσ}w is UᵀFw plus UᵀF(e^{Fσ} − I)w, of norm ≤ δ; so each neuron's curvature is its
+//! own part of the acceleration now (negative where the readout decelerates, as a leaky
+//! voltage does) plus a drift that vanishes with the step, not the ‖UᵀF‖₂‖w‖e^{φh} of all
+//! directions at once. ρ only decays, so
 //! −κρ_i(s+τ) ≤ −κρ_i(s+h), and κρ_i(s+τ) ≥ κρ_i(s)(1 − λτ) for a linear bound.
 //!
 //! **Step.** After the spikes of an instant, each eligible neuron's own second-order bound
-//! m_i + τ·slope_i + Cτ²/2 (traces linearised, C for τ ≤ h₀ ≤ 1/‖F‖) has a first root r_i.
-//! The step h is the smallest of h₀, the end of the call, the next refractory end and, per
-//! population, the (k + 1)-th smallest r_i (k = min(`max_list_candidates`, 1), larger for
+//! m_i + τ·slope_i + C_iτ²/2 (traces linearised, C_i = C(ũ_i) for τ ≤ h₀ ≤ 1/‖F‖) has a
+//! first root r_i. The step h is the smallest of h₀, the end of the call, the next
+//! refractory end and, per population, the (k + 1)-th smallest r_i (k = min(`max_list_candidates`, 1), larger for
 //! pools); the candidates are the neurons with r_i < h, and every other neuron is proven
 //! silent over [s, s+h] by its own bound. The tree finds these roots best first, so one query
 //! gives both the length and the list. No candidates: take the step exactly. If more than k
 //! roots fall within 64 `time_tol_s` (a dense cap about to cross), the length comes instead
 //! from the leader's bound and the extrapolated-readout test: neuron i can only fire in
-//! [s, s+h] if max(m_i(z̃), m_i(z̃ + hUᵀw)) + Ch²/2 ≥ 0 (traces at s+h), shortened by
-//! Newton and halving while that lists too many.
+//! [s, s+h] if max(m_i(z̃), m_i(z̃ + hUᵀw)) + Ch²/2 ≥ 0 (C = ‖UᵀFw‖ + δ ≥ every C_i;
+//! traces at s+h), shortened by Newton and halving while that lists too many.
 //!
 //! **Locating the spike.** Few candidates (≤ `max_list_candidates`): advance by the smallest
 //! root of the candidates' second-order bounds, recomputed from each new state. Each advance
@@ -252,8 +254,9 @@ fn list_limits(net: &LatentNetwork, base: usize) -> Vec<usize> {
         .collect()
 }
 
-/// Smallest τ > 0 with Cτ²/2 + slope·τ + m = 0 for m ≤ 0, C ≥ 0, in the cancellation-free
-/// form; +∞ if the bound never reaches 0, 0 if m = 0.
+/// Smallest τ > 0 with Cτ²/2 + slope·τ + m = 0 for m ≤ 0, in the cancellation-free form;
+/// +∞ if the bound never reaches 0 (for C < 0 a negative discriminant or a falling bound),
+/// 0 if m = 0. It falls as m, slope or C grow, so upper bounds of them give a lower bound.
 pub(super) fn quadratic_root(m: f64, slope: f64, curv: f64) -> f64 {
     let r = -2.0 * m / (slope + (slope * slope - 2.0 * curv * m).sqrt());
     if r.is_nan() {
@@ -290,7 +293,7 @@ impl EventSim {
         let d = net.dim();
         let r = net.readout_rank();
         // A power of two ≤ min(max_step, 1/‖F‖), so every step stays in the Taylor
-        // propagator's range (‖F‖h ≤ 1) and the curvature bound's e^{φh} ≤ e.
+        // propagator's range (‖F‖h ≤ 1) and the curvature bound's e^{φh} − 1 ≤ e − 1.
         let cap = opts.max_step_s.min(1.0 / net.f_norm());
         let h0 = 2f64.powi(cap.log2().floor() as i32);
         // Steps of arbitrary length go through the propagator's Taylor path; only the longest
@@ -618,14 +621,14 @@ impl EventSim {
             + f64::MIN_POSITIVE
     }
 
-    /// C ≥ ‖UᵀF e^{Fσ} w‖ for σ ≤ `horizon` (w = ż in `w`, ‖w‖ = `wn`): the readout's second
-    /// derivative is UᵀFw now and drifts by at most ‖UᵀF‖‖e^{Fσ} − I‖‖w‖ ≤ ‖UᵀF‖‖w‖(e^{φσ} − 1).
-    /// The 1e-10 covers the rounding of UᵀFw (its own size can be far below ‖UᵀF‖‖w‖) and
-    /// of e^x − 1, whose cancellation costs less than 1e-15 and which is cheaper than expm1.
+    /// Sets `a_read` = UᵀFw (w = ż in `w`, ‖w‖ = `wn`) and returns the drift δ ≥
+    /// ‖UᵀF(e^{Fσ} − I)w‖ for σ ≤ `horizon`: the readout's second derivative UᵀFe^{Fσ}w is
+    /// UᵀFw + that, so neuron i's scaled margin has curvature ≤ ũ_iᵀUᵀFw + δ (ũ_i unit).
+    /// The 1e-10 covers the rounding of UᵀFw and of ũ_iᵀUᵀFw (their size can be far below
+    /// ‖UᵀF‖‖w‖) and of e^x − 1, whose cancellation costs less than 1e-15 (cheaper than expm1).
     fn curvature(&mut self, wn: f64, horizon: f64) -> f64 {
         Self::read(&self.basis_f, &self.w, &mut self.a_read);
-        let drift = self.net.uf_norm() * wn * ((self.net.f_norm() * horizon).exp() - 1.0 + 1e-10);
-        (kernels::norm(self.a_read.as_slice()) + drift) * (1.0 + 1e-9)
+        self.net.uf_norm() * wn * ((self.net.f_norm() * horizon).exp() - 1.0 + 1e-10) * (1.0 + 1e-9)
     }
 
     /// w = F z + b for z = `z`, returns (‖w‖, ‖Uᵀw‖).
@@ -665,12 +668,14 @@ impl EventSim {
             self.update_z_read();
         }
         let (wn, _) = self.velocity(None);
-        let curv = self.curvature(wn, full);
+        let drift = self.curvature(wn, full);
+        // One curvature for all (≥ every neuron's), for the dense-cap tests.
+        let curv = kernels::norm(self.a_read.as_slice()) + drift;
         let slack = 1e-12 * kernels::norm(self.z_read.as_slice());
 
         // Length and list in one query: the step ends where the (limit + 1)-th neuron's own
         // bound could first reach threshold, and lists those that could before.
-        let h_first = self.first_crossings(t, full, curv, slack);
+        let h_first = self.first_crossings(t, full, drift, slack);
         let tau = if h_first >= full || h_first >= 64.0 * tol {
             self.many_candidates = false;
             h_first.min(full)
@@ -761,23 +766,33 @@ impl EventSim {
     }
 
     /// Neuron i's own crossing bound from the current state: the first root of
-    /// m_i + slack + τ·slope_i + Cτ²/2 (traces at t, linearised), ∞ if never; `None` if i
-    /// may not fire at t.
+    /// m_i + slack + τ·slope_i + C_iτ²/2 (traces at t, linearised; C_i = ũ_iᵀ`a_read` +
+    /// `drift`), ∞ if never; `None` if i may not fire at t.
     #[inline]
-    fn own_root(&self, i: usize, t: f64, curv: f64, slack: f64) -> Option<f64> {
+    fn own_root(&self, i: usize, t: f64, drift: f64, slack: f64) -> Option<f64> {
         if !self.state.eligible(&self.net, i, t) {
             return None;
         }
         let reset = self.state.reset_term(&self.net, i, t);
         let m = (Self::margin_given_reset(&self.net, &self.z_read, i, reset) + slack).min(0.0);
-        Some(quadratic_root(m, self.slope_given_reset(i, reset), curv))
+        Some(quadratic_root(
+            m,
+            self.slope_given_reset(i, reset),
+            self.own_curvature(i, drift),
+        ))
+    }
+
+    /// C_i = ũ_iᵀ`a_read` + `drift`, neuron i's curvature bound.
+    #[inline]
+    fn own_curvature(&self, i: usize, drift: f64) -> f64 {
+        readout_dot(&self.net, i, &self.a_read) / self.net.readout_norms()[i] + drift
     }
 
     /// Step length and candidate list of a substep from the neurons' own bounds: h is the
     /// smallest of `full` and, per population, the (limit + 1)-th smallest root; `cand` gets
     /// every eligible neuron whose root is < h. Every other neuron is proven below threshold
     /// over [t, t + h] by its own bound. Scan and tree give the same h and the same set.
-    fn first_crossings(&mut self, t: f64, full: f64, curv: f64, slack: f64) -> f64 {
+    fn first_crossings(&mut self, t: f64, full: f64, drift: f64, slack: f64) -> f64 {
         self.cand.clear();
         self.roots.clear();
         let mut h = full;
@@ -785,7 +800,7 @@ impl EventSim {
             let mut tree = self.tree.take().expect("checked");
             let q = RootQuery {
                 horizon: full,
-                curv,
+                drift,
                 slack,
                 t_rho: t,
                 limits: &self.root_limits,
@@ -795,10 +810,11 @@ impl EventSim {
             h = tree.first_roots(
                 self.z_read.as_slice(),
                 self.v_read.as_slice(),
+                self.a_read.as_slice(),
                 q,
                 &mut roots,
                 &mut stats,
-                |i| self.own_root(i, t, curv, slack),
+                |i| self.own_root(i, t, drift, slack),
             );
             self.roots = roots;
             self.stats = stats;
@@ -812,7 +828,7 @@ impl EventSim {
                         continue;
                     }
                     self.stats.voltage_evals += 1;
-                    if let Some(r) = self.own_root(i, t, curv, slack) {
+                    if let Some(r) = self.own_root(i, t, drift, slack) {
                         if r < full {
                             self.pop_roots.push(r);
                             self.roots.push((i as u32, r));
@@ -976,9 +992,9 @@ impl EventSim {
     }
 
     /// First crossing of a (short, complete) candidate list in [t, t+h] by conservative
-    /// advancement on a second-order bound. With w = ż(s), ũ_c the unit readout and
-    /// C (see [`Self::curvature`], horizon t+h−s) bounding the readout's second derivative, the scaled margin
-    /// obeys m_c(s+τ) ≤ m_c(s) + τ(ũ_cᵀUᵀw + κρ_c λ/‖Uᵀa_c‖) + Cτ²/2 (the trace term uses
+    /// advancement on a second-order bound. With w = ż(s), ũ_c the unit readout and C_c its
+    /// curvature bound ([`Self::own_curvature`], drift over the horizon t+h−s), the scaled
+    /// margin obeys m_c(s+τ) ≤ m_c(s) + τ(ũ_cᵀUᵀw + κρ_c λ/‖Uᵀa_c‖) + C_cτ²/2 (the trace term uses
     /// e^{−x} ≥ 1 − x), so the smallest positive root over the candidates is a provably safe
     /// advance. Near a crossing this is a Newton step from the safe side and converges
     /// quadratically; once the safe advance is below `time_tol_s` the state is moved by
@@ -1003,7 +1019,7 @@ impl EventSim {
                 }
             };
             let rem = t_end - s;
-            let curv = self.curvature(wn, rem);
+            let drift = self.curvature(wn, rem);
             let slack = 1e-12 * kernels::norm(self.z_read.as_slice());
             let mut tau = f64::INFINITY;
             self.stats.voltage_evals += self.cand.len() as u64;
@@ -1012,7 +1028,11 @@ impl EventSim {
                 let reset = self.state.reset_term(&self.net, i, s);
                 let m =
                     (Self::margin_given_reset(&self.net, &self.z_read, i, reset) + slack).min(0.0);
-                tau = tau.min(quadratic_root(m, self.slope_given_reset(i, reset), curv));
+                tau = tau.min(quadratic_root(
+                    m,
+                    self.slope_given_reset(i, reset),
+                    self.own_curvature(i, drift),
+                ));
             }
             if s + tau >= t_end {
                 return None;
