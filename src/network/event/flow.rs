@@ -1,10 +1,11 @@
 //! The exact flow of ż = F z + b for the stepper: z ← Φ(h) z + Ψ(h) b.
 //!
-//! Contract: [`Flow::advance`] gives, bit for bit, what [`Propagator::advance`] gives for the
-//! same network, input and length (the cached Φ, Ψ of the longest step h₀; the Taylor series
-//! for any other h with ‖F‖h ≤ 1; the propagator itself, and its exponential cache, beyond).
-//! It runs the same arithmetic through the kernels of [`super::kernels`] (sparse where F,
-//! Φ, Ψ are: equal but for the sign of exact zeros), and
+//! Contract: [`Flow::advance`] gives what [`Propagator::advance`] gives for the same network,
+//! input and length (the cached Φ, Ψ of the longest step h₀ and, beyond ‖F‖h > 1, the
+//! propagator itself, bit for bit; for any other h the same Taylor series through the
+//! kernels of [`super::kernels`], to within 1e-17 of max|z(h)| plus rounding, tested). The
+//! series stops one term earlier than the propagator's when ‖F‖∞ proves that the rest is
+//! below its threshold, which spares the product that only confirmed it.
 //! [`Flow::advance_from`] takes a velocity w = F z + b the caller has already computed (the
 //! series starts with the same product), so a refinement step pays for it once.
 
@@ -18,6 +19,8 @@ pub(super) struct Flow {
     d: usize,
     f: Mat,
     f_norm: f64,
+    /// ‖F‖∞ (largest row sum of |F_ij|): bounds each term's growth in the series' norm.
+    f_inf: f64,
     /// Bits of h₀ and its Φ, Ψ.
     h0_bits: u64,
     phi0: Mat,
@@ -40,6 +43,12 @@ impl Flow {
             d,
             f: Mat::new(net.f().as_slice(), d, d),
             f_norm: net.f_norm(),
+            f_inf: net
+                .f()
+                .row_iter()
+                .map(|r| r.iter().map(|v| v.abs()).sum::<f64>())
+                .fold(0.0, f64::max)
+                * (1.0 + 1e-12),
             h0_bits: h0.to_bits(),
             phi0: Mat::new(phi.as_slice(), d, d),
             psi0: Mat::new(psi.as_slice(), d, d),
@@ -97,7 +106,7 @@ impl Flow {
     }
 
     /// [`Propagator`]'s series: term_k = h^{k+1}/(k+1)! F^k w, summed until a term is below
-    /// 1e-17 of the result.
+    /// 1e-17 of the result, or until the terms still to come provably sum to less.
     fn taylor(&mut self, z: &mut [f64], b: &[f64], h: f64, w0: Option<&[f64]>) {
         match w0 {
             Some(w0) => self.w.copy_from_slice(w0),
@@ -111,6 +120,7 @@ impl Flow {
             *o = zi + wi;
         }
         let scale = 1e-17 * kernels::amax(&self.out);
+        let fh = self.f_inf * h;
         let mut k = 1.0;
         loop {
             if k > 1.0 {
@@ -122,11 +132,52 @@ impl Flow {
             if size <= scale || size == 0.0 || k > 60.0 {
                 break;
             }
+            // Each later term is at most y = ‖F‖∞h/(k + 1) times the one before (in max
+            // norm), so the rest sums to at most size·y/(1 − y).
+            let y = fh / (k + 1.0);
+            if y < 1.0 && size * y <= scale * (1.0 - y) {
+                break;
+            }
             k += 1.0;
             self.f.gemv(&mut self.tmp, h / k, &self.w, 0.0);
             std::mem::swap(&mut self.w, &mut self.tmp);
         }
         z.copy_from_slice(&self.out);
         debug_assert_eq!(z.len(), self.d);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::network::bench::standard_network;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// The series' early stop changes the result by less than 1e-15 of max|z(h)| against the
+    /// propagator, over lengths from 1e-13 s to 1/‖F‖ and states of several scales.
+    #[test]
+    fn flow_matches_the_propagator_to_1e_15() {
+        let base = standard_network(50, 2).unwrap();
+        let net = &base.network;
+        let d = net.dim();
+        let h0 = 2f64.powi((1.0 / net.f_norm()).log2().floor() as i32);
+        let mut flow = Flow::new(net, h0);
+        let mut prop = Propagator::new(net);
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut early = 0;
+        for _ in 0..400 {
+            let scale = 10f64.powi(rng.gen_range(-3..3));
+            let z = DVector::from_fn(d, |_, _| scale * rng.gen_range(-1.0..1.0));
+            let b = DVector::from_fn(d, |_, _| scale * rng.gen_range(-1.0..1.0));
+            let h = 10f64.powf(rng.gen_range(-13.0..0.0)) / net.f_norm();
+            let (mut zf, mut zp) = (z.clone(), z.clone());
+            flow.advance(&mut zf, &b, h);
+            prop.advance(&mut zp, &b, h);
+            let err = (&zf - &zp).amax();
+            assert!(err <= 1e-15 * zp.amax(), "h {h}: {err} of {}", zp.amax());
+            early += (zf != zp) as usize;
+        }
+        assert!(early > 0, "the early stop never changed a result");
     }
 }
