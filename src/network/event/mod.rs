@@ -57,9 +57,11 @@
 //! update the tree's flags, so a pool whose low-threshold units are refractory is searched
 //! in O(log n), not by visiting each refractory unit.
 //!
-//! **Arithmetic.** The stepper's products (F z + b, Uᵀz, the propagator) run on slices in
-//! nalgebra's own operation order (`kernels`, `flow`): the same numbers as the nalgebra calls
-//! they replace, so the spikes, substeps and root iterations do not depend on the rewrite.
+//! **Arithmetic.** The stepper's products (F z + b, Uᵀz, the propagator's terms) run on slices
+//! in nalgebra's own operation order (`kernels`, `flow`): the same numbers as the nalgebra
+//! calls they replace. The propagator's series stops a term early when the rest is provably
+//! below its threshold (`flow`), so it matches [`crate::network::latent::Propagator`] to
+//! within 1e-17 of max|z|, not bit for bit.
 
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
