@@ -44,8 +44,9 @@
 //! **Instants.** At a spike time the eligible neuron furthest above threshold fires, its jump
 //! is applied, and all neurons are checked again, until none is at or above threshold. At a
 //! crossing located by refinement the first pick is among the substep's candidates: every
-//! other neuron is proven below threshold over the whole substep (unless a refractory period
-//! ends at that instant, when the tree is asked as always).
+//! other neuron is proven below threshold over the whole substep. So is it at a refractory
+//! end a substep stops at without a spike (its list complete). Neurons released at that
+//! instant join the list: they are the only others not proven below threshold.
 //!
 //! **Candidate search.** [`CandidateSearch::Scan`] evaluates all N voltages (O(N·d));
 //! [`CandidateSearch::Tree`] keeps one cone tree per population over the unit readout
@@ -175,8 +176,9 @@ pub struct EventSim {
     many_candidates: bool,
     /// The last substep proved every eligible neuron below threshold at its end.
     end_proven: bool,
-    /// The last substep ended at a crossing located by `refine`: every eligible neuron off
-    /// `cand` is proven below threshold there, so the instant's first pick is from `cand`.
+    /// The last substep ended at a crossing located by `refine`, or at a refractory end with a
+    /// complete list: every eligible neuron off `cand` is proven below threshold there, so
+    /// the instant's first pick is from `cand` and the neurons released then.
     fired_from_list: bool,
     /// `z_read` is Uᵀz of the current state (an instant's last check read it, nothing moved).
     z_read_current: bool,
@@ -371,22 +373,22 @@ impl EventSim {
         Ok(())
     }
 
-    /// Ends the refractory periods that are over by t (the tree's eligibility flags follow).
-    /// Returns whether any ended.
-    fn release(&mut self, t: f64) -> bool {
-        let mut any = false;
+    /// Ends the refractory periods that are over by t (the tree's eligibility flags follow),
+    /// and appends those neurons to `cand` if `onto_list`.
+    fn release(&mut self, t: f64, onto_list: bool) {
         while let Some(&Reverse((bits, i))) = self.refractory_ends.peek() {
             if f64::from_bits(bits) > t {
                 break;
             }
             self.refractory_ends.pop();
-            any = true;
+            if onto_list {
+                self.cand.push(i);
+            }
             if let Some(tree) = self.tree.as_mut() {
                 let i = i as usize;
                 tree.set_eligible(i, self.state.eligible(&self.net, i, t));
             }
         }
-        any
     }
 
     pub fn network(&self) -> &LatentNetwork {
@@ -467,9 +469,8 @@ impl EventSim {
     fn fire_instant(&mut self, mut rec: Option<&mut SpikeRecorder>) -> Result<()> {
         let cap = self.max_spikes_per_instant();
         let mut fired = 0usize;
-        // A neuron released now is not on the list.
-        let released = self.release(self.state.t_s);
-        let mut from_list = std::mem::take(&mut self.fired_from_list) && !released;
+        let mut from_list = std::mem::take(&mut self.fired_from_list);
+        self.release(self.state.t_s, from_list);
         if self.opts.audit_instants {
             self.audit_instant()?;
         }
@@ -658,7 +659,7 @@ impl EventSim {
         self.t_step_s = t;
         let tol = self.opts.time_tol_s;
         // The step may not run past the end of the call or a refractory end.
-        self.release(t);
+        self.release(t, false);
         let mut t_stop = t_end_s;
         if let Some(&Reverse((bits, _))) = self.refractory_ends.peek() {
             t_stop = t_stop.min(f64::from_bits(bits));
@@ -721,6 +722,8 @@ impl EventSim {
             self.flow.advance(&mut self.state.z, &self.b, h);
         }
         self.state.t_s = t_new;
+        // Stopped at a refractory end: only the list and the released can be at threshold.
+        self.fired_from_list = !self.end_proven && !self.many_candidates;
     }
 
     /// A dense cap of readouts, more than the limit about to cross within 64 `time_tol_s`:
