@@ -3,9 +3,10 @@
 //! Contract: [`Flow::advance`] gives what [`Propagator::advance`] gives for the same network,
 //! input and length (the cached Φ, Ψ of the longest step h₀ and, beyond ‖F‖h > 1, the
 //! propagator itself, bit for bit; for any other h the same Taylor series through the
-//! kernels of [`super::kernels`], to within 1e-17 of max|z(h)| plus rounding, tested). The
-//! series stops one term earlier than the propagator's when ‖F‖∞ proves that the rest is
-//! below its threshold, which spares the product that only confirmed it.
+//! kernels of [`super::kernels`], to within half an ulp of max|z(h)| plus rounding, tested).
+//! The series stops at terms below half an ulp of the result (the propagator's threshold is
+//! 1e-17, a tenth of that), and one term earlier when ‖F‖∞ proves that the rest is below
+//! it, which spares the product that only confirmed it.
 //! [`Flow::advance_from`] takes a velocity w = F z + b the caller has already computed (the
 //! series starts with the same product), so a refinement step pays for it once.
 
@@ -106,7 +107,8 @@ impl Flow {
     }
 
     /// [`Propagator`]'s series: term_k = h^{k+1}/(k+1)! F^k w, summed until a term is below
-    /// 1e-17 of the result, or until the terms still to come provably sum to less.
+    /// half an ulp of the result (ε/2 of its largest entry), or until the terms still to come
+    /// provably sum to less.
     fn taylor(&mut self, z: &mut [f64], b: &[f64], h: f64, w0: Option<&[f64]>) {
         match w0 {
             Some(w0) => self.w.copy_from_slice(w0),
@@ -119,7 +121,7 @@ impl Flow {
         for ((o, &zi), &wi) in self.out.iter_mut().zip(z.iter()).zip(&self.w) {
             *o = zi + wi;
         }
-        let scale = 1e-17 * kernels::amax(&self.out);
+        let scale = f64::EPSILON * 0.5 * kernels::amax(&self.out);
         let fh = self.f_inf * h;
         let mut k = 1.0;
         loop {
@@ -154,7 +156,7 @@ mod tests {
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
-    /// The series' early stop changes the result by less than 1e-15 of max|z(h)| against the
+    /// The series' earlier stop changes the result by less than 1e-15 of max|z(h)| against the
     /// propagator, over lengths from 1e-13 s to 1/‖F‖ and states of several scales.
     #[test]
     fn flow_matches_the_propagator_to_1e_15() {

@@ -60,9 +60,9 @@
 //!
 //! **Arithmetic.** The stepper's products (F z + b, Uᵀz, the propagator's terms) run on slices
 //! in nalgebra's own operation order (`kernels`, `flow`): the same numbers as the nalgebra
-//! calls they replace. The propagator's series stops a term early when the rest is provably
-//! below its threshold (`flow`), so it matches [`crate::network::latent::Propagator`] to
-//! within 1e-17 of max|z|, not bit for bit.
+//! calls they replace. The propagator's series stops at half an ulp, and a term early when the
+//! rest is provably below that (`flow`), so it matches
+//! [`crate::network::latent::Propagator`] to within about an ulp of max|z|, not bit for bit.
 
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
