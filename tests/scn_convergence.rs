@@ -312,10 +312,10 @@ fn pinned_spike_counts_for_a_fixed_seed() {
     // list came from the neurons' own crossing bounds (same spikes; 3751 → 3371 substeps,
     // 3202 → 3828 root iterations: shorter lists, more Newton steps within them). Again when
     // the curvature bound took UᵀFw exactly (same 829 spikes; 3371 → 3351 substeps, 3828 →
-    // 3807 root iterations), and when each neuron took its own part of it (same spikes;
-    // 2844 substeps, 2485 root iterations: the leaky voltages decelerate, so their bounds
-    // are tighter).
-    assert_eq!((ev.spikes, ev.substeps, ev.root_iters), (829, 2844, 2485));
+    // 3807 root iterations), and when the refinement gave each candidate its own part of it
+    // (same spikes; 3807 → 2727 root iterations: the leaky voltages decelerate, so their
+    // bounds are tighter).
+    assert_eq!((ev.spikes, ev.substeps, ev.root_iters), (829, 3351, 2727));
     assert_eq!(ck.spikes, 799);
 }
 

@@ -120,7 +120,6 @@ pub(super) struct Forest {
     stack: Vec<(u32, f64)>,
     near: Projected,
     far: Projected,
-    accel: Projected,
     scratch: RootScratch,
 }
 
@@ -301,7 +300,6 @@ impl Forest {
             stack: Vec::new(),
             near: Projected::default(),
             far: Projected::default(),
-            accel: Projected::default(),
             scratch: RootScratch::default(),
         }
     }
@@ -527,12 +525,11 @@ fn order_bits(r: f64) -> u64 {
 }
 
 /// A [`Forest::first_roots`] query: own roots (see `EventSim::own_root`) below `horizon`,
-/// traces at `t_rho`, at most `limits[population] + 1` kept per population. Each neuron's
-/// curvature bound is its part of the readout acceleration plus `drift`.
+/// traces at `t_rho`, at most `limits[population] + 1` kept per population.
 #[derive(Debug, Clone, Copy)]
 pub(super) struct RootQuery<'a> {
     pub(super) horizon: f64,
-    pub(super) drift: f64,
+    pub(super) curv: f64,
     pub(super) slack: f64,
     pub(super) t_rho: f64,
     pub(super) limits: &'a [usize],
@@ -543,39 +540,33 @@ impl Forest {
     /// `horizon`), by depth-first branch and bound on each node's root lower bound; h drops
     /// to a population's (limit + 1)-th root when it has that many. Appends (neuron, root)
     /// for the roots kept (callers keep those < the returned h) and returns h.
-    #[allow(clippy::too_many_arguments)]
     pub(super) fn first_roots(
         &mut self,
         z_read: &[f64],
         v_read: &[f64],
-        a_read: &[f64],
         q: RootQuery,
         out: &mut Vec<(u32, f64)>,
         stats: &mut EventStats,
         mut exact: impl FnMut(usize) -> Option<f64>,
     ) -> f64 {
         let norm = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
-        let norms = (norm(z_read), norm(v_read), norm(a_read));
+        let norms = (norm(z_read), norm(v_read));
         let mut h = q.horizon;
         let Forest {
             trees,
             near,
             far,
-            accel,
             scratch,
             ..
         } = self;
         for tree in trees.iter() {
             near.fill(tree, z_read, norms.0);
             far.fill(tree, v_read, norms.1);
-            accel.fill(tree, a_read, norms.2);
             let cx = RootCtx {
                 near,
                 far,
-                accel,
                 z_read,
                 v_read,
-                a_read,
                 norms,
                 decay: tree.decay(q.t_rho),
                 q: &q,
@@ -604,11 +595,9 @@ impl Forest {
 struct RootCtx<'a> {
     near: &'a Projected,
     far: &'a Projected,
-    accel: &'a Projected,
     z_read: &'a [f64],
     v_read: &'a [f64],
-    a_read: &'a [f64],
-    norms: (f64, f64, f64),
+    norms: (f64, f64),
     decay: f64,
     q: &'a RootQuery<'a>,
     /// Roots kept: the population's limit + 1.
@@ -1008,8 +997,7 @@ impl ReadoutTree {
         let m = self.node_bound_in::<DP>(k, cx.near, cx.decay) + q.slack;
         let s = self.cone_max::<DP>(k, cx.far)
             + self.lambda * cx.decay * self.nodes[k].trace_max * (1.0 + 1e-12);
-        let c = self.cone_max::<DP>(k, cx.accel) + q.drift;
-        quadratic_root(m.min(0.0), s, c) * (1.0 - 1e-9)
+        quadratic_root(m.min(0.0), s, q.curv) * (1.0 - 1e-9)
     }
 
     /// Lower bound of neuron `pos`'s own root from its leaf data (no exponential).
@@ -1023,8 +1011,7 @@ impl ReadoutTree {
         let s = dot_bound::<D>(dir, cx.v_read)
             + 1e-12 * cx.norms.1
             + self.lambda * decay * self.trace[pos] * (1.0 + 1e-12);
-        let c = dot_in::<D>(self.dir::<D>(pos), cx.a_read) + 1e-12 * cx.norms.2 + q.drift;
-        quadratic_root(m.min(0.0), s, c) * (1.0 - 1e-9)
+        quadratic_root(m.min(0.0), s, q.curv) * (1.0 - 1e-9)
     }
 
     #[inline]

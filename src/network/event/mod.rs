@@ -19,19 +19,20 @@
 //! −κρ_i(s+τ) ≤ −κρ_i(s+h), and κρ_i(s+τ) ≥ κρ_i(s)(1 − λτ) for a linear bound.
 //!
 //! **Step.** After the spikes of an instant, each eligible neuron's own second-order bound
-//! m_i + τ·slope_i + C_iτ²/2 (traces linearised, C_i = C(ũ_i) for τ ≤ h₀ ≤ 1/‖F‖) has a
-//! first root r_i. The step h is the smallest of h₀, the end of the call, the next
-//! refractory end and, per population, the (k + 1)-th smallest r_i (k = min(`max_list_candidates`, 1), larger for
-//! pools); the candidates are the neurons with r_i < h, and every other neuron is proven
-//! silent over [s, s+h] by its own bound. The tree finds these roots best first, so one query
+//! m_i + τ·slope_i + Cτ²/2 (traces linearised, C = ‖UᵀFw‖ + δ ≥ every C(ũ_i), for
+//! τ ≤ h₀ ≤ 1/‖F‖) has a first root r_i. The step h is the smallest of h₀, the end of the
+//! call, the next refractory end and, per population, the (k + 1)-th smallest r_i
+//! (k = min(`max_list_candidates`, 1), larger for pools); the candidates are the neurons
+//! with r_i < h, and every other neuron is proven silent over [s, s+h] by its own bound. The tree finds these roots best first, so one query
 //! gives both the length and the list. No candidates: take the step exactly. If more than k
 //! roots fall within 64 `time_tol_s` (a dense cap about to cross), the length comes instead
 //! from the leader's bound and the extrapolated-readout test: neuron i can only fire in
-//! [s, s+h] if max(m_i(z̃), m_i(z̃ + hUᵀw)) + Ch²/2 ≥ 0 (C = ‖UᵀFw‖ + δ ≥ every C_i;
-//! traces at s+h), shortened by Newton and halving while that lists too many.
+//! [s, s+h] if max(m_i(z̃), m_i(z̃ + hUᵀw)) + Ch²/2 ≥ 0 (traces at s+h), shortened by
+//! Newton and halving while that lists too many.
 //!
 //! **Locating the spike.** Few candidates (≤ `max_list_candidates`): advance by the smallest
-//! root of the candidates' second-order bounds, recomputed from each new state. Each advance
+//! root of the candidates' second-order bounds, each with its own curvature C(ũ_c),
+//! recomputed from each new state. Each advance
 //! is provably crossing-free, and near a crossing it is a Newton step from the safe side
 //! (quadratic convergence, typically 1–3 iterations). Once the safe advance is below
 //! `time_tol_s`, the state moves by `time_tol_s` and fires there if some candidate is at or
@@ -672,13 +673,14 @@ impl EventSim {
         }
         let (wn, _) = self.velocity(None);
         let drift = self.curvature(wn, full);
-        // One curvature for all (≥ every neuron's), for the dense-cap tests.
+        // One curvature for all (≥ every neuron's): the tree's node bounds could not use
+        // each neuron's own part, and at 1e5 neurons their looser cut cost 45 % more.
         let curv = kernels::norm(self.a_read.as_slice()) + drift;
         let slack = 1e-12 * kernels::norm(self.z_read.as_slice());
 
         // Length and list in one query: the step ends where the (limit + 1)-th neuron's own
         // bound could first reach threshold, and lists those that could before.
-        let h_first = self.first_crossings(t, full, drift, slack);
+        let h_first = self.first_crossings(t, full, curv, slack);
         let tau = if h_first >= full || h_first >= 64.0 * tol {
             self.many_candidates = false;
             h_first.min(full)
@@ -771,20 +773,16 @@ impl EventSim {
     }
 
     /// Neuron i's own crossing bound from the current state: the first root of
-    /// m_i + slack + τ·slope_i + C_iτ²/2 (traces at t, linearised; C_i = ũ_iᵀ`a_read` +
-    /// `drift`), ∞ if never; `None` if i may not fire at t.
+    /// m_i + slack + τ·slope_i + Cτ²/2 (traces at t, linearised), ∞ if never; `None` if i
+    /// may not fire at t.
     #[inline]
-    fn own_root(&self, i: usize, t: f64, drift: f64, slack: f64) -> Option<f64> {
+    fn own_root(&self, i: usize, t: f64, curv: f64, slack: f64) -> Option<f64> {
         if !self.state.eligible(&self.net, i, t) {
             return None;
         }
         let reset = self.state.reset_term(&self.net, i, t);
         let m = (Self::margin_given_reset(&self.net, &self.z_read, i, reset) + slack).min(0.0);
-        Some(quadratic_root(
-            m,
-            self.slope_given_reset(i, reset),
-            self.own_curvature(i, drift),
-        ))
+        Some(quadratic_root(m, self.slope_given_reset(i, reset), curv))
     }
 
     /// C_i = ũ_iᵀ`a_read` + `drift`, neuron i's curvature bound.
@@ -797,7 +795,7 @@ impl EventSim {
     /// smallest of `full` and, per population, the (limit + 1)-th smallest root; `cand` gets
     /// every eligible neuron whose root is < h. Every other neuron is proven below threshold
     /// over [t, t + h] by its own bound. Scan and tree give the same h and the same set.
-    fn first_crossings(&mut self, t: f64, full: f64, drift: f64, slack: f64) -> f64 {
+    fn first_crossings(&mut self, t: f64, full: f64, curv: f64, slack: f64) -> f64 {
         self.cand.clear();
         self.roots.clear();
         let mut h = full;
@@ -805,7 +803,7 @@ impl EventSim {
             let mut tree = self.tree.take().expect("checked");
             let q = RootQuery {
                 horizon: full,
-                drift,
+                curv,
                 slack,
                 t_rho: t,
                 limits: &self.root_limits,
@@ -815,11 +813,10 @@ impl EventSim {
             h = tree.first_roots(
                 self.z_read.as_slice(),
                 self.v_read.as_slice(),
-                self.a_read.as_slice(),
                 q,
                 &mut roots,
                 &mut stats,
-                |i| self.own_root(i, t, drift, slack),
+                |i| self.own_root(i, t, curv, slack),
             );
             self.roots = roots;
             self.stats = stats;
@@ -833,7 +830,7 @@ impl EventSim {
                         continue;
                     }
                     self.stats.voltage_evals += 1;
-                    if let Some(r) = self.own_root(i, t, drift, slack) {
+                    if let Some(r) = self.own_root(i, t, curv, slack) {
                         if r < full {
                             self.pop_roots.push(r);
                             self.roots.push((i as u32, r));
