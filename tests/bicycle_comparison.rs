@@ -81,12 +81,13 @@ fn a_short_bdp_comparison_has_the_cip_keys_and_two_seeds_per_sigma() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
-/// The shipped comparison for `kind`, one seed at `sigmas`, shortened, no raster or figures;
-/// `network` replaces the config's shipped network.
-fn one_seed(
+/// The shipped comparison for `kind` at `sigmas` with `seeds` seeds, shortened, no raster or
+/// figures; `network` replaces the config's shipped network.
+fn shortened(
     kind: &str,
     network: Option<&str>,
     sigmas: &[f64],
+    seeds: u32,
     warmup_s: f64,
     duration_s: f64,
 ) -> spindle::experiments::compare::ComparisonConfig {
@@ -97,7 +98,7 @@ fn one_seed(
         cfg.network_spec = Some(spindle::network::spec::NetworkSpec::shipped(name).unwrap());
     }
     cfg.sigmas = sigmas.to_vec();
-    cfg.seeds = 1;
+    cfg.seeds = seeds;
     cfg.sim.warmup_s = warmup_s;
     cfg.sim.duration_s = duration_s;
     cfg.output.raster = spindle::experiments::raster::RasterMode::None;
@@ -106,43 +107,59 @@ fn one_seed(
     cfg
 }
 
-/// Both bicycles at two σ a decade apart on the same noise: the spiking controller (the
-/// shipped bicycle network, innovation-coding afferents) stays upright, and its RMSD is close
-/// to the rate controller's. The bounds guard against the previous network (resolution 0.002:
-/// typically 3–5×), they are not the 1.25× target: over the shipped comparisons' 4 s windows
-/// the geometric-mean ratio is 1.24 (95 % CI 1.05–1.46) on the BDP and 1.33 (1.13–1.56) on the
-/// SDP, single windows 0.5–3.1. Measured here (8 s): BDP 1.23, 1.43; SDP 1.57, 2.84.
+/// Both bicycles at two σ a decade apart, two seeds each, on the same noise: the spiking
+/// controller (the shipped bicycle network, innovation-coding afferents) stays upright, and
+/// the geometric mean of its RMSD over the rate controller's is close to 1.
+///
+/// One window's ratio is a poor statistic: spike trains of two exact runs (an engine change
+/// within `time_tol_s`, or the same engine at another `time_tol_s`) part within ~50 ms, and
+/// the bicycles' slow closed-loop modes turn that into window-to-window scatter. Over 20
+/// points (8 s windows), three exact realisations gave ratio-of-ratios with a log-sd of
+/// 0.42–0.49, and the time_tol_s = 0.5e-12 run sat 1.25x (1.01–1.55) above the 1e-12 one.
+/// One seed at both σ is one noise pattern, so four points from two seeds: the shipped grid's
+/// own points at these σ. Over the shipped 4 s grids the log-ratio has sd 0.40–0.46 and
+/// geometric mean 1.24 (BDP) and 1.33 (SDP), so 2.9 is about 3.5 sd of a 4-point mean above
+/// them; the old network (resolution 0.002) was 3–5x. Measured here: BDP 1.57, SDP 1.54.
+/// Not the 1.25x target, which the README reports from the full grids.
 #[test]
 fn the_bicycle_network_balances_both_bicycles_close_to_the_rate_rmsd() {
     for (kind, sigmas) in [("bdp", [1e-8, 1e-7]), ("sdp", [1e-7, 1e-6])] {
-        let cfg = one_seed(kind, None, &sigmas, 2.0, 8.0);
+        // The shipped grid's warm-up and window: these are four of its points.
+        let cfg = shortened(kind, None, &sigmas, 2, 5.0, 4.0);
+        let rows = run_comparison(&cfg, None).unwrap();
+        assert_eq!(rows.len(), 4);
         let mut log_sum = 0.0;
-        for r in run_comparison(&cfg, None).unwrap() {
+        for r in &rows {
             assert!(!r.fell_rate && !r.fell_spiking, "{kind} σ = {}", r.sigma);
             let ratio = r.rmsd_deg_spiking / r.rmsd_deg_rate;
-            eprintln!("{kind} σ = {}: spiking/rate RMSD {ratio:.3}", r.sigma);
-            assert!(ratio <= 3.5, "{kind} σ = {}: {ratio}", r.sigma);
+            eprintln!(
+                "{kind} σ = {} seed {}: spiking/rate RMSD {ratio:.3}",
+                r.sigma, r.seed_index
+            );
             log_sum += ratio.ln();
         }
-        let geo = (log_sum / 2.0).exp();
-        assert!(geo <= 2.2, "{kind}: geometric-mean ratio {geo}");
+        let geo = (log_sum / rows.len() as f64).exp();
+        eprintln!("{kind}: geometric mean {geo:.3}");
+        assert!(geo <= 2.9, "{kind}: geometric-mean ratio {geo}");
     }
 }
 
 /// `bicycle_sparse` (500 neurons, sensitivity metric) keeps every layer's mean rate under
 /// 100 Hz on both bicycles and stays close to the rate RMSD (the 200-neuron uniform network's
-/// recurrent layer fires at ≈ 750 Hz). Measured here: BDP 0.93 at 79 Hz, SDP 1.46 at 25 Hz.
+/// recurrent layer fires at ≈ 750 Hz). Measured here: BDP 1.34, SDP 1.37.
 #[test]
 fn the_sparse_bicycle_network_keeps_every_layer_under_100_hz() {
     for (kind, sigma) in [("bdp", 1e-8), ("sdp", 1e-7)] {
-        let cfg = one_seed(kind, Some("bicycle_sparse"), &[sigma], 2.0, 8.0);
+        let cfg = shortened(kind, Some("bicycle_sparse"), &[sigma], 1, 2.0, 8.0);
         let r = &run_comparison(&cfg, None).unwrap()[0];
         assert!(!r.fell_rate && !r.fell_spiking, "{kind}");
         assert_eq!(r.neurons_per_layer["recurrent"], 500);
         for (layer, hz) in &r.rate_hz_per_layer {
             assert!(*hz > 1.0 && *hz <= 100.0, "{kind} {layer}: {hz} Hz");
         }
+        // One 8 s window: a sanity bound (log-ratio sd ≈ 0.3 between exact realisations).
         let ratio = r.rmsd_deg_spiking / r.rmsd_deg_rate;
-        assert!(ratio <= 2.0, "{kind}: spiking/rate RMSD {ratio}");
+        eprintln!("{kind}: spiking/rate RMSD {ratio:.3}");
+        assert!(ratio <= 3.0, "{kind}: spiking/rate RMSD {ratio}");
     }
 }

@@ -74,14 +74,17 @@ fn spiking_rmsd_falls_with_sigma_on_both_bicycles_beside_the_rate_controller() {
             "{kind}: spiking RMSD {spk:?} does not fall with σ"
         );
         assert!(rate(1e-7) > 3.0 * rate(1e-9));
-        // Same noise, a network compiled from the same design: within a factor (measured on
-        // these 4 s runs: BDP 1.6 and 1.5, SDP 3.6 and 2.4; the SDP's rate RMSD at 1e-9 is
-        // unusually small).
+        // Same noise, a network compiled from the same design: within a factor. One 4 s
+        // window each, so the bound is wide: two exact engines (or one at two time_tol_s)
+        // differ by a log-sd of ≈ 0.45 per window, and this seed's windows run high
+        // (measured: BDP 1.6 and 1.5, SDP 3.6 and 2.4 before the third engine round; the
+        // SDP's rate RMSD at 1e-9 is unusually small). The pooled check is in
+        // tests/bicycle_comparison.rs.
         for (s, v) in sig.iter().zip(&spk) {
             let ratio = v / rate(*s);
             eprintln!("{kind} σ = {s}: spiking/rate RMSD {ratio:.2}");
             assert!(
-                (0.5..5.0).contains(&ratio),
+                (0.4..8.0).contains(&ratio),
                 "{kind}: spiking/rate RMSD at σ = {s}: {ratio}"
             );
         }
