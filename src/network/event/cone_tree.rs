@@ -53,10 +53,12 @@ struct Node {
 /// and z̃ enters the node bounds only as Pᵀz̃: uᵀz̃ = (Pᵀu)ᵀ(Pᵀz̃) for u in the span, so the
 /// part of the error that lies along other populations' readouts (an afferent error seen by
 /// the recurrent tree, say) no longer loosens the bound, and a population that cannot fire
-/// is dismissed at its root. The leaves still score uᵀz̃ in full coordinates, so the set of
-/// neurons a query returns is the same as without the projection; only fewer nodes are
-/// visited. The bound's rounding allowance is relative to the full ‖z̃‖ and also covers how
-/// far the directions stick out of the computed span.
+/// is dismissed at its root. The leaves of the candidate and maximum queries still score uᵀz̃
+/// in full coordinates; the root query's leaf bounds take (Pᵀu)ᵀ(Pᵀz̃), d_p products, with the
+/// span's allowance. Leaves only bound or pre-filter (the caller's exact values decide), so
+/// the set of neurons a query returns is the same as without the projection; only fewer
+/// nodes are visited. The bound's rounding allowance is relative to the full ‖z̃‖ and also
+/// covers how far the directions stick out of the computed span.
 #[derive(Debug, Clone)]
 struct ReadoutTree {
     /// Index of the population.
@@ -79,6 +81,9 @@ struct ReadoutTree {
     ids: Vec<u32>,
     /// Unit directions in full coordinates, d per position.
     dirs: Vec<f64>,
+    /// Pᵀu of each position, d_p numbers (the directions themselves without a projection):
+    /// the root query's leaf bounds in the span's coordinates.
+    span_dirs: Vec<f64>,
     /// θ of each position while its neuron may fire, +∞ while it may not (refractory or
     /// silenced): leaves and node bounds then dismiss it without asking the caller.
     theta: Vec<f64>,
@@ -258,6 +263,7 @@ impl Forest {
                 centers: Vec::new(),
                 ids: Vec::new(),
                 dirs: Vec::new(),
+                span_dirs: Vec::new(),
                 theta: Vec::new(),
                 theta_fixed: Vec::new(),
                 coef: Vec::new(),
@@ -274,6 +280,14 @@ impl Forest {
                 .iter()
                 .flat_map(|&i| unit[i as usize * d..(i as usize + 1) * d].to_vec())
                 .collect();
+            t.span_dirs = vec![0.0; ids.len() * dp];
+            for (pos, u) in t.dirs.chunks_exact(d).enumerate() {
+                let out = &mut t.span_dirs[pos * dp..(pos + 1) * dp];
+                match &t.proj {
+                    None => out.copy_from_slice(u),
+                    Some(pm) => project(pm, dp, u, out),
+                }
+            }
             t.theta_fixed = ids.iter().map(|&i| th[i as usize]).collect();
             t.theta = t.theta_fixed.clone();
             t.coef = ids
@@ -565,20 +579,21 @@ impl Forest {
             let cx = RootCtx {
                 near,
                 far,
-                z_read,
-                v_read,
                 norms,
                 decay: tree.decay(q.t_rho),
                 q: &q,
                 keep: q.limits[tree.population] + 1,
             };
-            // The planar and single-axis spans (recurrent layers, pools) compiled apart,
-            // so the per-node arithmetic has no dispatch on the dimension.
-            h = match (tree.dp, tree.d) {
-                (2, 2) => tree.roots_in::<2, 2>(&cx, scratch, h, stats, &mut exact),
-                (2, _) => tree.roots_in::<2, 0>(&cx, scratch, h, stats, &mut exact),
-                (1, _) => tree.roots_in::<1, 0>(&cx, scratch, h, stats, &mut exact),
-                _ => tree.roots_in::<0, 0>(&cx, scratch, h, stats, &mut exact),
+            // Spans of small dimension compiled apart (planar recurrent layers, pool axes,
+            // the bicycles' 6-D estimate), so the per-node and per-leaf arithmetic has no
+            // dispatch on the dimension.
+            h = match tree.dp {
+                1 => tree.roots_in::<1>(&cx, scratch, h, stats, &mut exact),
+                2 => tree.roots_in::<2>(&cx, scratch, h, stats, &mut exact),
+                3 => tree.roots_in::<3>(&cx, scratch, h, stats, &mut exact),
+                4 => tree.roots_in::<4>(&cx, scratch, h, stats, &mut exact),
+                6 => tree.roots_in::<6>(&cx, scratch, h, stats, &mut exact),
+                _ => tree.roots_in::<0>(&cx, scratch, h, stats, &mut exact),
             };
             out.extend(
                 scratch
@@ -595,8 +610,6 @@ impl Forest {
 struct RootCtx<'a> {
     near: &'a Projected,
     far: &'a Projected,
-    z_read: &'a [f64],
-    v_read: &'a [f64],
     norms: (f64, f64),
     decay: f64,
     q: &'a RootQuery<'a>,
@@ -620,9 +633,9 @@ struct RootScratch {
 
 impl ReadoutTree {
     /// [`Forest::first_roots`] over this tree from the running length `h`; returns the new h
-    /// and leaves the kept roots in `sc.kept`. `DP`, `D`: the span's and the readout's
-    /// dimension when fixed at compile time, 0 for any.
-    fn roots_in<const DP: usize, const D: usize>(
+    /// and leaves the kept roots in `sc.kept`. `DP`: the span's dimension when fixed at
+    /// compile time, 0 for any.
+    fn roots_in<const DP: usize>(
         &self,
         cx: &RootCtx,
         sc: &mut RootScratch,
@@ -717,7 +730,7 @@ impl ReadoutTree {
                 let start = sorted.len();
                 let mut first = start;
                 for pos in nd.lo..nd.hi {
-                    let lb = self.leaf_root::<D>(pos as usize, cx);
+                    let lb = self.leaf_root::<DP>(pos as usize, cx);
                     if lb < c {
                         if sorted.len() > start && lb < sorted[first].0 {
                             first = sorted.len();
@@ -975,9 +988,9 @@ impl ReadoutTree {
             }
             1 => (self.centers[k] * v.zp[0], 0.0),
             _ => {
-                let dp = self.dp;
+                let dp = if DP > 0 { DP } else { self.dp };
                 let c = &self.centers[k * dp..(k + 1) * dp];
-                let along = dot_bound::<0>(c, &v.zp[..dp]);
+                let along = dot_bound::<DP>(c, &v.zp[..dp]);
                 if along >= v.zpn * nd.cos_a {
                     return v.zpn + slack;
                 }
@@ -1000,16 +1013,22 @@ impl ReadoutTree {
         quadratic_root(m.min(0.0), s, q.curv) * (1.0 - 1e-9)
     }
 
-    /// Lower bound of neuron `pos`'s own root from its leaf data (no exponential).
+    /// Lower bound of neuron `pos`'s own root from its leaf data (no exponential), with its
+    /// readouts taken in the span (Pᵀu against Pᵀz̃: d_p products, not d); the span's
+    /// allowance covers what the projection leaves out.
     #[inline(always)]
-    fn leaf_root<const D: usize>(&self, pos: usize, cx: &RootCtx) -> f64 {
+    fn leaf_root<const DP: usize>(&self, pos: usize, cx: &RootCtx) -> f64 {
         let (q, decay) = (cx.q, cx.decay);
-        let dir = self.dir::<D>(pos);
-        let m = self.margin_of(pos, dot_bound::<D>(dir, cx.z_read), decay)
+        let dp = if DP > 0 { DP } else { self.dp };
+        let dir = &self.span_dirs[pos * dp..(pos + 1) * dp];
+        let (near, far) = (cx.near, cx.far);
+        let m = self.margin_of(pos, dot_bound::<DP>(dir, &near.zp[..dp]), decay)
             + 1e-12 * cx.norms.0
+            + near.slack
             + q.slack;
-        let s = dot_bound::<D>(dir, cx.v_read)
+        let s = dot_bound::<DP>(dir, &far.zp[..dp])
             + 1e-12 * cx.norms.1
+            + far.slack
             + self.lambda * decay * self.trace[pos] * (1.0 + 1e-12);
         quadratic_root(m.min(0.0), s, q.curv) * (1.0 - 1e-9)
     }
