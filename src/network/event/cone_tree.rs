@@ -81,8 +81,9 @@ struct ReadoutTree {
     ids: Vec<u32>,
     /// Unit directions in full coordinates, d per position.
     dirs: Vec<f64>,
-    /// Pᵀu of each position, d_p numbers (the directions themselves without a projection):
-    /// the root query's leaf bounds in the span's coordinates.
+    /// Pᵀu of each position (the directions themselves without a projection), coordinate
+    /// by coordinate: k-th coordinate of position p at k·n + p. The root query's leaf bounds
+    /// take the readout in the span's coordinates, a leaf's positions side by side.
     span_dirs: Vec<f64>,
     /// θ of each position while its neuron may fire, +∞ while it may not (refractory or
     /// silenced): leaves and node bounds then dismiss it without asking the caller.
@@ -280,12 +281,16 @@ impl Forest {
                 .iter()
                 .flat_map(|&i| unit[i as usize * d..(i as usize + 1) * d].to_vec())
                 .collect();
-            t.span_dirs = vec![0.0; ids.len() * dp];
+            let len = ids.len();
+            t.span_dirs = vec![0.0; len * dp];
+            let mut pu = vec![0.0; dp];
             for (pos, u) in t.dirs.chunks_exact(d).enumerate() {
-                let out = &mut t.span_dirs[pos * dp..(pos + 1) * dp];
                 match &t.proj {
-                    None => out.copy_from_slice(u),
-                    Some(pm) => project(pm, dp, u, out),
+                    None => pu.copy_from_slice(u),
+                    Some(pm) => project(pm, dp, u, &mut pu),
+                }
+                for (k, &v) in pu.iter().enumerate() {
+                    t.span_dirs[k * len + pos] = v;
                 }
             }
             t.theta_fixed = ids.iter().map(|&i| th[i as usize]).collect();
@@ -729,8 +734,9 @@ impl ReadoutTree {
             if nd.left == NONE {
                 let start = sorted.len();
                 let mut first = start;
-                for pos in nd.lo..nd.hi {
-                    let lb = self.leaf_root::<DP>(pos as usize, cx);
+                let mut lbs = [0.0; LEAF_SIZE];
+                self.leaf_roots::<DP>(nd.lo as usize, nd.hi as usize, cx, &mut lbs);
+                for (pos, &lb) in (nd.lo..nd.hi).zip(&lbs) {
                     if lb < c {
                         if sorted.len() > start && lb < sorted[first].0 {
                             first = sorted.len();
@@ -1013,24 +1019,35 @@ impl ReadoutTree {
         quadratic_root(m.min(0.0), s, q.curv) * (1.0 - 1e-9)
     }
 
-    /// Lower bound of neuron `pos`'s own root from its leaf data (no exponential), with its
-    /// readouts taken in the span (Pᵀu against Pᵀz̃: d_p products, not d); the span's
-    /// allowance covers what the projection leaves out.
+    /// Lower bounds of the own roots (see `EventSim::own_root`) of leaf positions lo..hi
+    /// into `out`, from their leaf data (no exponential), with the readouts taken in the span
+    /// (Pᵀu against Pᵀz̃: d_p products, not d; the span's allowance covers what the
+    /// projection leaves out). The positions go side by side through each coordinate and
+    /// then through a root without branches, so the loops run over lanes.
     #[inline(always)]
-    fn leaf_root<const DP: usize>(&self, pos: usize, cx: &RootCtx) -> f64 {
+    fn leaf_roots<const DP: usize>(&self, lo: usize, hi: usize, cx: &RootCtx, out: &mut [f64]) {
         let (q, decay) = (cx.q, cx.decay);
-        let dp = if DP > 0 { DP } else { self.dp };
-        let dir = &self.span_dirs[pos * dp..(pos + 1) * dp];
+        let (dp, n) = (if DP > 0 { DP } else { self.dp }, self.ids.len());
         let (near, far) = (cx.near, cx.far);
-        let m = self.margin_of(pos, dot_bound::<DP>(dir, &near.zp[..dp]), decay)
-            + 1e-12 * cx.norms.0
-            + near.slack
-            + q.slack;
-        let s = dot_bound::<DP>(dir, &far.zp[..dp])
-            + 1e-12 * cx.norms.1
-            + far.slack
-            + self.lambda * decay * self.trace[pos] * (1.0 + 1e-12);
-        quadratic_root(m.min(0.0), s, q.curv) * (1.0 - 1e-9)
+        let len = hi - lo;
+        let (mut along, mut vel) = ([0.0; LEAF_SIZE], [0.0; LEAF_SIZE]);
+        let (along, vel) = (&mut along[..len], &mut vel[..len]);
+        for k in 0..dp {
+            let col = &self.span_dirs[k * n + lo..k * n + hi];
+            let (zk, vk) = (near.zp[k], far.zp[k]);
+            for ((a, v), &u) in along.iter_mut().zip(vel.iter_mut()).zip(col) {
+                *a += u * zk;
+                *v += u * vk;
+            }
+        }
+        let m_allow = 1e-12 * cx.norms.0 + near.slack + q.slack;
+        let s_allow = 1e-12 * cx.norms.1 + far.slack;
+        let (theta, trace) = (&self.theta[lo..hi], &self.trace[lo..hi]);
+        for j in 0..len {
+            let m = along[j] - theta[j] - decay * trace[j] * (1.0 - 1e-12) + m_allow;
+            let s = vel[j] + s_allow + self.lambda * decay * trace[j] * (1.0 + 1e-12);
+            out[j] = root_no_branch(m.min(0.0), s, q.curv) * (1.0 - 1e-9);
+        }
     }
 
     #[inline]
@@ -1055,6 +1072,19 @@ impl ReadoutTree {
     fn dir<const D: usize>(&self, pos: usize) -> &[f64] {
         let d = if D > 0 { D } else { self.d };
         &self.dirs[pos * d..(pos + 1) * d]
+    }
+}
+
+/// [`quadratic_root`] as selects rather than branches (the same numbers), for lanes.
+#[inline(always)]
+fn root_no_branch(m: f64, slope: f64, curv: f64) -> f64 {
+    let r = -2.0 * m / (slope + (slope * slope - 2.0 * curv * m).sqrt());
+    let nan = if m == 0.0 { 0.0 } else { f64::INFINITY };
+    let r = if r < 0.0 { f64::INFINITY } else { r };
+    if r.is_nan() {
+        nan
+    } else {
+        r
     }
 }
 
