@@ -23,6 +23,10 @@ use super::{quadratic_root, EventStats};
 use crate::network::latent::LatentNetwork;
 
 const LEAF_SIZE: usize = 8;
+/// Leaf size for spans of more than two dimensions: there a leaf's cone is wide, so small
+/// leaves are opened for nothing, while the root query bounds a leaf's positions side by side
+/// (at d_p = 6, 500 neurons: 4 costs +13 % instructions against 8, 16 −6 %, 32 −10 %, 64 −8 %).
+const LEAF_SIZE_WIDE: usize = 32;
 const NONE: u32 = u32::MAX;
 
 #[derive(Debug, Clone)]
@@ -734,7 +738,7 @@ impl ReadoutTree {
             if nd.left == NONE {
                 let start = sorted.len();
                 let mut first = start;
-                let mut lbs = [0.0; LEAF_SIZE];
+                let mut lbs = [0.0; LEAF_SIZE_WIDE];
                 self.leaf_roots::<DP>(nd.lo as usize, nd.hi as usize, cx, &mut lbs);
                 for (pos, &lb) in (nd.lo..nd.hi).zip(&lbs) {
                     if lb < c {
@@ -843,7 +847,12 @@ impl ReadoutTree {
             trace_max: 0.0,
         });
         self.centers.extend_from_slice(&c);
-        if hi - lo > LEAF_SIZE {
+        let leaf_size = if self.dp > 2 {
+            LEAF_SIZE_WIDE
+        } else {
+            LEAF_SIZE
+        };
+        if hi - lo > leaf_size {
             // Split at the median along the coordinate of largest spread.
             let spread = |k: usize| {
                 let (mut mn, mut mx) = (f64::INFINITY, f64::NEG_INFINITY);
@@ -1030,7 +1039,7 @@ impl ReadoutTree {
         let (dp, n) = (if DP > 0 { DP } else { self.dp }, self.ids.len());
         let (near, far) = (cx.near, cx.far);
         let len = hi - lo;
-        let (mut along, mut vel) = ([0.0; LEAF_SIZE], [0.0; LEAF_SIZE]);
+        let (mut along, mut vel) = ([0.0; LEAF_SIZE_WIDE], [0.0; LEAF_SIZE_WIDE]);
         let (along, vel) = (&mut along[..len], &mut vel[..len]);
         for k in 0..dp {
             let col = &self.span_dirs[k * n + lo..k * n + hi];
