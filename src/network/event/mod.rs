@@ -1107,19 +1107,18 @@ mod tests {
     use crate::network::bench::standard_network;
     use crate::network::latent::Population;
 
-    /// The tree's eligibility flags (refractory ends, silencing switched mid-run, one neuron
-    /// and the whole mask) prune exactly what the scan skips: identical spikes and substeps.
-    #[test]
-    fn refractory_and_silencing_flags_keep_tree_equal_to_scan() {
-        let n = 300;
+    /// The benchmark network of `n` neurons with even neurons in a population refractory for
+    /// 4 ms and odd ones free: (the compiled benchmark, the two-population network).
+    fn alternating_refractory(n: usize) -> (crate::network::latent::CompiledScn, LatentNetwork) {
         let base = standard_network(n, 3).unwrap();
         let net0 = &base.network;
+        let kappa = net0.populations()[0].kappa;
         let pops = vec![
             Population {
                 refractory_s: 4e-3,
-                ..Population::new("refractory", 20.0, net0.populations()[0].kappa)
+                ..Population::new("refractory", 20.0, kappa)
             },
-            Population::new("free", 20.0, net0.populations()[0].kappa),
+            Population::new("free", 20.0, kappa),
         ];
         let net = LatentNetwork::new(
             net0.f().clone(),
@@ -1130,6 +1129,15 @@ mod tests {
             pops,
         )
         .unwrap();
+        (base, net)
+    }
+
+    /// The tree's eligibility flags (refractory ends, silencing switched mid-run, one neuron
+    /// and the whole mask) prune exactly what the scan skips: identical spikes and substeps.
+    #[test]
+    fn refractory_and_silencing_flags_keep_tree_equal_to_scan() {
+        let n = 300;
+        let (base, net) = alternating_refractory(n);
         let mut runs = Vec::new();
         for search in [CandidateSearch::Scan, CandidateSearch::Tree] {
             let opts = EventOptions {
@@ -1169,24 +1177,7 @@ mod tests {
     #[test]
     fn the_instant_audit_passes_the_engine_and_catches_a_skipped_crossing() {
         let n = 300;
-        let base = standard_network(n, 3).unwrap();
-        let net0 = &base.network;
-        let pops = vec![
-            Population {
-                refractory_s: 4e-3,
-                ..Population::new("refractory", 20.0, net0.populations()[0].kappa)
-            },
-            Population::new("free", 20.0, net0.populations()[0].kappa),
-        ];
-        let net = LatentNetwork::new(
-            net0.f().clone(),
-            net0.readout().clone(),
-            net0.jumps().clone(),
-            net0.thresholds().to_vec(),
-            (0..n).map(|i| (i % 2) as u8).collect(),
-            pops,
-        )
-        .unwrap();
+        let (base, net) = alternating_refractory(n);
         let opts = EventOptions {
             audit_instants: true,
             ..EventOptions::default()
