@@ -113,7 +113,8 @@ pub struct EventOptions {
     /// Check the contract at every spike instant, before anyone fires: no eligible neuron
     /// that was eligible just before is further above threshold than its slope over
     /// `time_tol_s` allows. A violation (a crossing the bounds let through) is an
-    /// [`SpindleError::EngineAudit`]. Costs one scan of all neurons per instant.
+    /// [`SpindleError::EngineAudit`]. Costs one scan of all neurons per instant. The first
+    /// instant of a run and the first after a silencing change are not checked.
     pub audit_instants: bool,
 }
 
@@ -183,6 +184,9 @@ pub struct EventSim {
     fired_from_list: bool,
     /// `z_read` is Uᵀz of the current state (an instant's last check read it, nothing moved).
     z_read_current: bool,
+    /// The audit applies at the next instant: the last one left every eligible neuron below
+    /// threshold and no eligibility changed from outside since (start, silencing).
+    audit_armed: bool,
     /// `w` is F z + b of the current state (the last velocity was taken there).
     w_current: bool,
     /// (bits of the time its refractory period ends, neuron), earliest first.
@@ -342,6 +346,7 @@ impl EventSim {
             end_proven: false,
             fired_from_list: false,
             z_read_current: false,
+            audit_armed: false,
             w_current: false,
             refractory_ends: BinaryHeap::new(),
         })
@@ -357,6 +362,7 @@ impl EventSim {
     /// Silences (or releases) one neuron from the current time on.
     pub fn set_silenced(&mut self, neuron: usize, silenced: bool) -> Result<()> {
         self.state.set_silenced(neuron, silenced)?;
+        self.audit_armed = false;
         if let Some(tree) = self.tree.as_mut() {
             let t = self.state.t_s;
             tree.set_eligible(neuron, self.state.eligible(&self.net, neuron, t));
@@ -367,6 +373,7 @@ impl EventSim {
     /// Replaces the whole silenced mask (length N).
     pub fn set_silenced_mask(&mut self, mask: &[bool]) -> Result<()> {
         self.state.set_silenced_mask(mask)?;
+        self.audit_armed = false;
         if let Some(tree) = self.tree.as_mut() {
             let (net, state) = (&self.net, &self.state);
             tree.set_all_eligible(|i| state.eligible(net, i, state.t_s));
@@ -472,7 +479,7 @@ impl EventSim {
         let mut fired = 0usize;
         let mut from_list = std::mem::take(&mut self.fired_from_list);
         self.release(self.state.t_s, from_list);
-        if self.opts.audit_instants {
+        if self.opts.audit_instants && self.audit_armed {
             self.audit_instant()?;
         }
         loop {
@@ -521,13 +528,16 @@ impl EventSim {
         if fired > 0 {
             self.stats.instants += 1;
         }
+        self.audit_armed = true;
         Ok(())
     }
 
     /// [`EventOptions::audit_instants`]: a spike is at most `time_tol_s` late, so at an
     /// instant no neuron's scaled margin may exceed its slope times `time_tol_s` (twice that,
     /// plus rounding), unless its refractory period ended just now (it may have risen past
-    /// threshold while refractory).
+    /// threshold while refractory). Not applied at the first instant of a run or the first
+    /// after a silencing change (`audit_armed`): a neuron may start, or be let go, above
+    /// threshold.
     fn audit_instant(&self) -> Result<()> {
         let (net, state, t) = (&self.net, &self.state, self.state.t_s);
         let mut z_read = DVector::zeros(self.z_read.len());
@@ -546,9 +556,7 @@ impl EventSim {
             }
             let reset = state.reset_term(net, i, t);
             let margin = Self::margin_given_reset(net, &z_read, i, reset);
-            let nr = net.readout_norms()[i];
-            let slope =
-                readout_dot(net, i, &v_read) / nr + net.pop(i).lambda_rho_per_s * reset / nr;
+            let slope = Self::slope_with(net, &v_read, i, reset);
             let allowed = 2.0 * slope.max(0.0) * self.opts.time_tol_s + slack;
             if margin > allowed {
                 return Err(SpindleError::EngineAudit {
@@ -861,8 +869,14 @@ impl EventSim {
     /// [`Self::margin_slope`] with the reset term κρ_i(t) already evaluated.
     #[inline]
     fn slope_given_reset(&self, i: usize, reset: f64) -> f64 {
-        let nr = self.net.readout_norms()[i];
-        readout_dot(&self.net, i, &self.v_read) / nr + self.net.pop(i).lambda_rho_per_s * reset / nr
+        Self::slope_with(&self.net, &self.v_read, i, reset)
+    }
+
+    /// [`Self::slope_given_reset`] for a readout velocity `v_read` other than the stepper's.
+    #[inline]
+    fn slope_with(net: &LatentNetwork, v_read: &DVector<f64>, i: usize, reset: f64) -> f64 {
+        let nr = net.readout_norms()[i];
+        readout_dot(net, i, v_read) / nr + net.pop(i).lambda_rho_per_s * reset / nr
     }
 
     /// The eligible neuron (eligibility at t) with the largest scaled margin at z̃ (or at the
@@ -1194,7 +1208,7 @@ mod tests {
         // dV_i/dz is column i of the readout: move z along it.
         let g = sim.network().readout().column(i).into_owned();
         let lift = (1.1 * th - v) / g.norm_squared();
-        sim.state.z += g * lift;
+        sim.state.z += &g * lift;
         assert!(sim.voltages()[i] > th);
         match sim.audit_instant() {
             Err(SpindleError::EngineAudit { detail, .. }) => {
@@ -1202,5 +1216,13 @@ mod tests {
             }
             other => panic!("expected an audit failure, got {other:?}"),
         }
+        // Lifted again while silenced, then let go: the caller changed the state and the
+        // eligibility, not the engine's bounds, so the next instant fires unaudited.
+        sim.set_silenced(i, true).unwrap();
+        sim.advance(0.31, None).unwrap();
+        let v = sim.voltages()[i];
+        sim.state.z += &g * ((1.1 * th - v) / g.norm_squared());
+        sim.set_silenced(i, false).unwrap();
+        sim.advance(0.32, None).unwrap();
     }
 }
