@@ -83,6 +83,40 @@ fn the_sensitivity_metric_codes_the_most_sensitive_direction_finest_and_caps_the
 }
 
 #[test]
+fn the_afferent_axis_puts_every_afferent_spike_on_one_axis_of_the_metric() {
+    // Under the signal code an afferent spike moves the estimate by several stationary sd
+    // along L̃. Near (not on) the least sensitive eigendirection, a part of that kick lands on
+    // the finely resolved directions, and the recurrent layer must spike to follow it there.
+    let problem = Problem::bdp().unwrap().sigma(1e-7).build().unwrap();
+    let mut spec = NetworkSpec::shipped("bicycle_sparse").unwrap();
+    let off_axis = |spec: &NetworkSpec| -> f64 {
+        let net = problem.compile(spec).unwrap();
+        let l = net.l_norm.column(0);
+        let along = l.amax();
+        (l.norm_squared() - along * along).max(0.0).sqrt() / along
+    };
+    let leak = off_axis(&spec);
+    spec.recurrent.afferent_axis_resolution = Some(0.5);
+    let exact = off_axis(&spec);
+    eprintln!("afferent kick off its largest axis: {leak:.3e} without, {exact:.3e} with the axis");
+    assert!(
+        leak > 1e-3,
+        "without the axis the kick was already on one axis: {leak}"
+    );
+    assert!(exact < 1e-12, "with the axis the kick leaves it by {exact}");
+    // That axis is resolved at 0.5 stationary sd: the decoder norm over the length of the unit
+    // kick direction in the network's coordinates.
+    let net = problem.compile(&spec).unwrap();
+    let s = &net.norm.x_scale;
+    let n = s.len();
+    let kick = DVector::from_iterator(n, (0..n).map(|i| net.predictor.l_c[(i, 0)] / s[i]));
+    let unit = DVector::from_iterator(n, (0..n).map(|i| s[i] * kick[i] / kick.norm()));
+    let t_inv = net.coords.clone().try_inverse().unwrap();
+    let r = spec.recurrent.resolution / (&t_inv * unit).norm();
+    assert!((r / 0.5 - 1.0).abs() < 1e-9, "axis resolution {r}");
+}
+
+#[test]
 fn the_efference_copy_from_motor_spikes_balances_the_cip_like_the_sampled_one() {
     let problem = Problem::cip()
         .unwrap()
@@ -119,6 +153,16 @@ fn options_that_do_not_apply_are_errors_naming_the_field() {
     spec.recurrent.resolution_cap = 0.01;
     let err = spec.validate().unwrap_err().to_string();
     assert!(err.contains("recurrent.resolution_cap"), "{err}");
+    let mut spec = base.clone();
+    spec.recurrent.afferent_axis_resolution = Some(1.0);
+    let err = spec.validate().unwrap_err().to_string();
+    assert!(err.contains("recurrent.afferent_axis_resolution"), "{err}");
+    spec.metric = Metric::Sensitivity;
+    spec.recurrent.resolution_cap = 0.2;
+    spec.validate().unwrap();
+    spec.recurrent.afferent_axis_resolution = Some(-1.0);
+    let err = spec.validate().unwrap_err().to_string();
+    assert!(err.contains("recurrent.afferent_axis_resolution"), "{err}");
     let mut spec = base;
     spec.efference = Efference::MotorSpikes;
     spec.readout = spindle::network::spec::Readout::Linear;

@@ -22,7 +22,10 @@
 //! relative to the signal's spread. Under `metric = "sensitivity"` T = S V diag(1/w): V the
 //! eigendirections of the closed loop's sensitivity to a coding error of x̂
 //! ([`estimate_sensitivity`]), w the per-direction weights of [`Metric::Sensitivity`]; the
-//! formulas below hold with S replaced by T.
+//! formulas below hold with S replaced by T. With `afferent_axis_resolution`, V's first
+//! column is S⁻¹L_c normalised (the direction every afferent spike moves the estimate) and
+//! the others are the sensitivity's eigendirections within its orthogonal complement, so an
+//! afferent spike moves ξ along one axis only.
 //! Afferents code δy/s_y and motor pools δu/s_u the same way, δ meaning "about the operating
 //! point" (y₀ = C x̄, ū = −K(x̄ − c)).
 //!
@@ -224,6 +227,7 @@ fn coordinates(
     design: &LqgDesign,
     x_scale: &[f64],
     cov_xh: &DMatrix<f64>,
+    l_c: &DMatrix<f64>,
 ) -> Result<(DMatrix<f64>, DMatrix<f64>)> {
     let n = x_scale.len();
     let s = DMatrix::from_diagonal(&DVector::from_column_slice(x_scale));
@@ -231,13 +235,20 @@ fn coordinates(
     if spec.metric == Metric::Stationary {
         return Ok((s, s_inv));
     }
-    let eig = estimate_sensitivity(design, x_scale)?.symmetric_eigen();
+    let sensitivity = estimate_sensitivity(design, x_scale)?;
+    let (axes, rest) = match spec.recurrent.afferent_axis_resolution {
+        Some(_) => split_off_span(&(&s_inv * l_c)),
+        None => (DMatrix::zeros(n, 0), DMatrix::identity(n, n)),
+    };
+    // The sensitivity's eigendirections within the complement of the afferent axes.
+    let eig = (rest.transpose() * &sensitivity * &rest).symmetric_eigen();
+    let v_rest = &rest * &eig.eigenvectors;
     let p_xi = &s_inv * cov_xh * &s_inv;
     // Along eigendirection v_i (sensitivity m_i, spread s_i) the resolution r_i ∝ (s_i/m_i)^⅓
     // minimises Σ m_i r_i² at fixed Σ s_i/r_i; w_i = r_finest/r_i, floored by the cap.
-    let mut w: Vec<f64> = (0..n)
+    let mut w: Vec<f64> = (0..v_rest.ncols())
         .map(|i| {
-            let v = eig.eigenvectors.column(i);
+            let v = v_rest.column(i);
             let spread = (v.transpose() * &p_xi * v)[(0, 0)].max(0.0).sqrt();
             (eig.eigenvalues[i].max(0.0) / spread.max(f64::MIN_POSITIVE)).cbrt()
         })
@@ -254,10 +265,42 @@ fn coordinates(
     for wi in w.iter_mut() {
         *wi = (*wi / w_max).max(floor);
     }
-    let v = &eig.eigenvectors;
+    if let Some(r_axis) = spec.recurrent.afferent_axis_resolution {
+        let w_axis = spec.recurrent.resolution / r_axis;
+        w.splice(0..0, std::iter::repeat_n(w_axis, axes.ncols()));
+    }
+    let v = &DMatrix::from_columns(
+        &axes
+            .column_iter()
+            .chain(v_rest.column_iter())
+            .collect::<Vec<_>>(),
+    );
     let t = &s * v * DMatrix::from_diagonal(&DVector::from_iterator(n, w.iter().map(|x| 1.0 / x)));
     let t_inv = DMatrix::from_diagonal(&DVector::from_column_slice(&w)) * v.transpose() * &s_inv;
     Ok((t, t_inv))
+}
+
+/// Orthonormal bases of span(l) and of its orthogonal complement (Gram–Schmidt over l's
+/// columns, then the unit vectors).
+fn split_off_span(l: &DMatrix<f64>) -> (DMatrix<f64>, DMatrix<f64>) {
+    let n = l.nrows();
+    let units = (0..n).map(|i| DVector::from_fn(n, |k, _| if k == i { 1.0 } else { 0.0 }));
+    let mut basis: Vec<DVector<f64>> = Vec::with_capacity(n);
+    for mut c in l.column_iter().map(|c| c.into_owned()).chain(units) {
+        for b in &basis {
+            c -= b * b.dot(&c);
+        }
+        let norm = c.norm();
+        if norm > 1e-8 && basis.len() < n {
+            basis.push(c / norm);
+        }
+    }
+    let all = DMatrix::from_columns(&basis);
+    let p = l.ncols();
+    (
+        all.columns(0, p).into_owned(),
+        all.columns(p, n - p).into_owned(),
+    )
 }
 
 /// Covariance of [m; f; s].
@@ -520,7 +563,7 @@ pub fn compile_controller(
             ));
         }
     }
-    let (s, s_inv) = coordinates(spec, design, &x_scale, &cov_xh)?;
+    let (s, s_inv) = coordinates(spec, design, &x_scale, &cov_xh, &pred.l_c)?;
     let a_norm = &s_inv * &pred.a_c * &s;
     let b_norm = &s_inv * &pred.b_c;
     let l_norm = &s_inv * &pred.l_c * DMatrix::from_diagonal(&DVector::from_column_slice(&y_scale));

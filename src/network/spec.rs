@@ -24,6 +24,8 @@
 //! resolution = 0.1          # ‖Γ_i‖ in units of the stationary spread of x̂ (with
 //!                           # metric = "sensitivity": along the most sensitive direction)
 //! resolution_cap = 0.1      # sensitivity metric only: the coarsest resolution allowed
+//! afferent_axis_resolution = 1.0  # sensitivity metric only, optional: the afferent kick
+//!                            # direction L̃ as one exact axis at this resolution
 //! lambda_per_s = 5.0        # readout decay λ
 //! lambda_v_per_s = 1.0      # voltage leak λ_V
 //! mu = 0.0                  # costs relative to the decoder: μ = mu·‖Γ_i‖², ν = nu·‖Γ_i‖²
@@ -65,6 +67,10 @@ pub const SHIPPED_NETWORKS: &[(&str, &str)] = &[
     (
         "bicycle_sparse",
         include_str!("../../networks/bicycle_sparse.toml"),
+    ),
+    (
+        "bicycle_signal",
+        include_str!("../../networks/bicycle_signal.toml"),
     ),
 ];
 
@@ -152,6 +158,10 @@ pub struct RecurrentSpec {
     pub resolution: f64,
     /// Coarsest resolution under [`Metric::Sensitivity`] (unused otherwise).
     pub resolution_cap: f64,
+    /// Under [`Metric::Sensitivity`]: the direction an afferent spike moves the estimate,
+    /// L̃ = T⁻¹L_c, becomes one exact axis of the metric at this resolution, instead of
+    /// lying near (not on) the least sensitive eigendirection. None: no such axis.
+    pub afferent_axis_resolution: Option<f64>,
     pub lambda_per_s: f64,
     pub lambda_v_per_s: f64,
     pub mu: f64,
@@ -241,6 +251,8 @@ struct RecurrentSection {
     resolution: f64,
     #[serde(default)]
     resolution_cap: Option<f64>,
+    #[serde(default)]
+    afferent_axis_resolution: Option<f64>,
     lambda_per_s: f64,
     lambda_v_per_s: f64,
     #[serde(default)]
@@ -425,6 +437,7 @@ impl NetworkSpec {
                 neurons,
                 resolution: r.resolution,
                 resolution_cap: r.resolution_cap.unwrap_or(DEFAULT_RESOLUTION_CAP),
+                afferent_axis_resolution: r.afferent_axis_resolution,
                 lambda_per_s: r.lambda_per_s,
                 lambda_v_per_s: r.lambda_v_per_s,
                 mu: r.mu,
@@ -484,6 +497,16 @@ impl NetworkSpec {
                     r.resolution
                 ),
             ));
+        }
+        if let Some(axis) = r.afferent_axis_resolution {
+            positive("recurrent.afferent_axis_resolution", axis)?;
+            if self.metric != Metric::Sensitivity {
+                return Err(SpindleError::invalid(
+                    "recurrent.afferent_axis_resolution",
+                    axis,
+                    "only metric = \"sensitivity\" has axes to place it on",
+                ));
+            }
         }
         if self.efference == Efference::MotorSpikes && self.readout == Readout::Linear {
             return Err(SpindleError::invalid(
