@@ -529,12 +529,12 @@ fn heap_key(lb: f64, code: u32) -> u64 {
     ((f.to_bits() as u64) << 32) | code as u64
 }
 
-/// Index of the smallest bound in a non-empty run (the first of equals).
+/// Index of the smallest bound of a non-empty leaf block (the first of equals).
 #[inline]
-fn min_bound(run: &[(f64, u32)]) -> usize {
+fn min_lane(block: &[f64]) -> usize {
     let mut best = 0;
-    for (k, e) in run.iter().enumerate().skip(1) {
-        if e.0 < run[best].0 {
+    for (k, &b) in block.iter().enumerate().skip(1) {
+        if b < block[best] {
             best = k;
         }
     }
@@ -560,7 +560,7 @@ pub(super) struct RootQuery<'a> {
 
 impl Forest {
     /// Per population, the `limit + 1` smallest own roots below the running length h (from
-    /// `horizon`), by depth-first branch and bound on each node's root lower bound; h drops
+    /// `horizon`), by best-first branch and bound on each node's root lower bound; h drops
     /// to a population's (limit + 1)-th root when it has that many. Appends (neuron, root)
     /// for the roots kept (callers keep those < the returned h) and returns h.
     pub(super) fn first_roots(
@@ -633,11 +633,11 @@ struct RootScratch {
     kept: BinaryHeap<(u64, u32)>,
     /// Min-heap of [`heap_key`]s (lower bound, node or run code).
     frontier: BinaryHeap<Reverse<u64>>,
-    /// Leaf positions as (lower bound, position), per run: the run's next position first,
-    /// the rest in any order.
-    sorted: Vec<(f64, u32)>,
-    /// Runs of `sorted` still in the frontier: (next, end).
-    runs: Vec<(u32, u32)>,
+    /// The runs' leaf lower bounds lane by lane, one block after another (+∞ once taken).
+    blocks: Vec<f64>,
+    /// Per run: (its leaf's first position, the lane of its next position, its length, where
+    /// its block starts).
+    runs: Vec<[u32; 4]>,
 }
 
 impl ReadoutTree {
@@ -655,7 +655,7 @@ impl ReadoutTree {
         let RootScratch {
             kept,
             frontier,
-            sorted,
+            blocks,
             runs,
         } = sc;
         let keep = cx.keep;
@@ -673,12 +673,13 @@ impl ReadoutTree {
         // the search stops at the first bound that cannot beat the kept ones. Keys pack
         // the bound, rounded down to f32, above the code: one integer comparison per heap
         // step, and a smaller lower bound is still a lower bound.
-        // A leaf's positions below the cut go into `sorted` as one run, its smallest bound
-        // first; the heap holds a run once, keyed by its next position's bound, so a leaf
-        // costs one heap entry plus one per exact root instead of one per position.
+        // A leaf whose smallest bound is below the cut becomes one run: its block of bounds
+        // is kept as the lanes computed it, and the heap holds the run once, keyed by its
+        // next position's bound (the smallest not taken), so a leaf costs one heap entry plus
+        // one per exact root, and no position is sorted or copied one by one.
         const RUN: u32 = 1 << 31;
         frontier.clear();
-        sorted.clear();
+        blocks.clear();
         runs.clear();
         // The smallest key offered since the last pop waits in `queued` instead of the heap:
         // a descent's best child is usually taken next, and then costs no heap step. Keys are
@@ -712,14 +713,14 @@ impl ReadoutTree {
             let code = key as u32;
             if code & RUN != 0 {
                 let run = (code & !RUN) as usize;
-                let (next, end) = runs[run];
-                let pos = sorted[next as usize].1 as usize;
-                if next + 1 < end {
-                    runs[run].0 = next + 1;
-                    let rest = &mut sorted[next as usize + 1..end as usize];
-                    let first = min_bound(rest);
-                    rest.swap(0, first);
-                    offer(&mut queued, frontier, heap_key(rest[0].0, code));
+                let [lo, lane, len, at] = runs[run];
+                let pos = (lo + lane) as usize;
+                let block = &mut blocks[at as usize..(at + len) as usize];
+                block[lane as usize] = f64::INFINITY;
+                let next = min_lane(block);
+                if block[next] < f64::INFINITY {
+                    runs[run][1] = next as u32;
+                    offer(&mut queued, frontier, heap_key(block[next], code));
                 }
                 stats.voltage_evals += 1;
                 let id = self.ids[pos];
@@ -736,25 +737,15 @@ impl ReadoutTree {
             stats.tree_nodes += 1;
             let nd = &self.nodes[code as usize];
             if nd.left == NONE {
-                let start = sorted.len();
-                let mut first = start;
-                let mut lbs = [0.0; LEAF_SIZE_WIDE];
+                let len = nd.hi - nd.lo;
+                let mut lbs = [f64::INFINITY; LEAF_SIZE_WIDE];
                 self.leaf_roots::<DP>(nd.lo as usize, nd.hi as usize, cx, &mut lbs);
-                for (pos, &lb) in (nd.lo..nd.hi).zip(&lbs) {
-                    if lb < c {
-                        if sorted.len() > start && lb < sorted[first].0 {
-                            first = sorted.len();
-                        }
-                        sorted.push((lb, pos));
-                    }
-                }
-                if sorted.len() > start {
-                    // Only the run's smallest bound goes first; the rest stay unsorted
-                    // (most runs are cut before their second position is needed).
-                    sorted.swap(start, first);
+                let first = min_lane(&lbs[..len as usize]);
+                if lbs[first] < c {
                     let run = runs.len() as u32;
-                    runs.push((start as u32, sorted.len() as u32));
-                    offer(&mut queued, frontier, heap_key(sorted[start].0, run | RUN));
+                    runs.push([nd.lo, first as u32, len, blocks.len() as u32]);
+                    blocks.extend_from_slice(&lbs[..len as usize]);
+                    offer(&mut queued, frontier, heap_key(lbs[first], run | RUN));
                 }
             } else {
                 for child in [nd.left, nd.right] {
