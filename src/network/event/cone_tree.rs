@@ -22,7 +22,14 @@ use nalgebra::DMatrix;
 use super::{quadratic_root, EventStats};
 use crate::network::latent::LatentNetwork;
 
-const LEAF_SIZE: usize = 8;
+/// Leaf size for spans of one or two dimensions: the root query bounds a leaf's positions
+/// side by side for little more than one node's bound and heap step (bench scn, leaves of
+/// 16 against 8: −4.7 % instructions at N = 1 600, −9 % at 1e4 and 1e5; 32 against 16: +4 %
+/// at 1 600).
+const LEAF_SIZE: usize = 16;
+/// Leaf size within one direction of a pool (split by threshold, recruits in order): the
+/// lowest thresholds decide, and 16 there cost the closed loop 0.3 %.
+const LEAF_SIZE_POOL: usize = 8;
 /// Leaf size for spans of more than two dimensions: there a leaf's cone is wide, so small
 /// leaves are opened for nothing, while the root query bounds a leaf's positions side by side
 /// (at d_p = 6, 500 neurons: 4 costs +13 % instructions against 8, 16 −6 %, 32 −10 %, 64 −8 %).
@@ -838,25 +845,27 @@ impl ReadoutTree {
             trace_max: 0.0,
         });
         self.centers.extend_from_slice(&c);
+        // Split at the median along the coordinate of largest spread.
+        let spread = |k: usize| {
+            let (mut mn, mut mx) = (f64::INFINITY, f64::NEG_INFINITY);
+            for &i in part.iter() {
+                let v = unit[i as usize * d + k];
+                mn = mn.min(v);
+                mx = mx.max(v);
+            }
+            mx - mn
+        };
+        let axis = (0..d)
+            .max_by(|&a, &b| spread(a).total_cmp(&spread(b)))
+            .unwrap_or(0);
         let leaf_size = if self.dp > 2 {
             LEAF_SIZE_WIDE
+        } else if spread(axis) <= 1e-12 {
+            LEAF_SIZE_POOL
         } else {
             LEAF_SIZE
         };
         if hi - lo > leaf_size {
-            // Split at the median along the coordinate of largest spread.
-            let spread = |k: usize| {
-                let (mut mn, mut mx) = (f64::INFINITY, f64::NEG_INFINITY);
-                for &i in part.iter() {
-                    let v = unit[i as usize * d + k];
-                    mn = mn.min(v);
-                    mx = mx.max(v);
-                }
-                mx - mn
-            };
-            let axis = (0..d)
-                .max_by(|&a, &b| spread(a).total_cmp(&spread(b)))
-                .unwrap_or(0);
             let mid = part.len() / 2;
             if spread(axis) <= 1e-12 {
                 // One direction (a pool): split by threshold instead, so that the nodes of
