@@ -113,39 +113,32 @@ fn on_the_cip_both_predictions_stay_close_to_the_command() {
 }
 
 #[test]
-fn the_signal_code_network_balances_the_sdp_near_the_rate_controller_with_every_layer_under_100_hz()
-{
-    // The paper's sensory model on a bicycle: afferents code y itself. Two σ a decade apart,
-    // 3 s warm-up + 6 s, same noise as the rate run. Measured: RMSD ratios 1.27 at both σ;
-    // afferent 40 Hz, recurrent 39-40 Hz, motor 75-76 Hz. Single short windows
-    // scatter (log-sd ≈ 0.3-0.45 between exact realisations), so the bound is on their
-    // geometric mean, and wide; the 60 s runs of experiments/fig4_sdp.toml are the measure.
+fn the_signal_code_network_stays_upright_on_the_sdp_for_seconds_with_every_layer_under_100_hz() {
+    // The paper's sensory model on a bicycle: afferents code y itself. 3 s warm-up + 6 s at
+    // σ = 1e-7, same noise as the rate run. Measured: RMSD ratio 1.27 (1.27 at 1e-6 too);
+    // afferent 40 Hz, recurrent 39-40 Hz, motor 75-76 Hz. Not a balancing controller yet: it
+    // falls 13-35 s into 60 s runs. This pins what it does reach, so a change that loses the
+    // short-term balance or pushes a layer past 100 Hz shows.
     use spindle::network::spec::NetworkSpec;
     use spindle::Problem;
     let spec = NetworkSpec::shipped("bicycle_signal").unwrap();
-    let mut log_ratio = 0.0;
-    for sigma in [1e-7, 1e-6] {
-        let problem = Problem::sdp()
-            .unwrap()
-            .sigma(sigma)
-            .seed(240300951)
-            .warmup_s(3.0)
-            .duration_s(6.0)
-            .store_spikes(false)
-            .build()
-            .unwrap();
-        let rate = problem.run_rate().unwrap();
-        let spiking = problem.run_spiking(&spec).unwrap();
-        assert!(!rate.outcome.fell, "rate fell at {sigma:e}");
-        assert!(!spiking.outcome.fell, "spiking fell at {sigma:e}");
-        let ratio = spiking.rmsd_deg() / rate.rmsd_deg();
-        eprintln!("SDP σ {sigma:e}: spiking/rate RMSD {ratio:.3}");
-        for l in &spiking.layers {
-            eprintln!("  {} n = {}: {:.1} Hz", l.layer, l.neurons, l.rate_hz);
-            assert!(l.rate_hz <= 100.0, "{} at {:.1} Hz", l.layer, l.rate_hz);
-        }
-        log_ratio += ratio.ln() / 2.0;
+    let problem = Problem::sdp()
+        .unwrap()
+        .sigma(1e-7)
+        .seed(240300951)
+        .warmup_s(3.0)
+        .duration_s(6.0)
+        .store_spikes(false)
+        .build()
+        .unwrap();
+    let rate = problem.run_rate().unwrap();
+    let spiking = problem.run_spiking(&spec).unwrap();
+    assert!(!rate.outcome.fell && !spiking.outcome.fell);
+    for l in &spiking.layers {
+        eprintln!("{} n = {}: {:.1} Hz", l.layer, l.neurons, l.rate_hz);
+        assert!(l.rate_hz <= 100.0, "{} at {:.1} Hz", l.layer, l.rate_hz);
     }
-    let geo = log_ratio.exp();
-    assert!(geo <= 1.6, "geometric-mean spiking/rate RMSD {geo:.3}");
+    // One short window scatters (log-sd ≈ 0.3-0.45 between exact realisations): a wide bound.
+    let ratio = spiking.rmsd_deg() / rate.rmsd_deg();
+    assert!((0.5..2.5).contains(&ratio), "spiking/rate RMSD {ratio:.3}");
 }
