@@ -13,26 +13,12 @@
 mod spiking_support;
 
 use nalgebra::DMatrix;
-use spindle::config::{ExperimentConfig, SHIPPED_EXPERIMENTS};
 use spindle::control::lqg::LqgDesign;
-use spindle::experiments::sweep::Setup;
 use spindle::network::compile::{
     closed_loop_covariance, continuous_innovation_predictor, continuous_predictor,
     ContinuousPredictor,
 };
 use spindle::network::latent::Propagator;
-
-fn bicycle_design(file: &str, sigma: f64) -> LqgDesign {
-    let text = SHIPPED_EXPERIMENTS
-        .iter()
-        .find(|(n, _)| *n == file)
-        .unwrap()
-        .1;
-    let mut cfg = ExperimentConfig::parse(text, file).unwrap();
-    cfg.plant.file = None;
-    let setup = Setup::new(&cfg).unwrap();
-    setup.design(&cfg, sigma).unwrap()
-}
 
 /// sd of K(x̂(t) − x̂_k) at t = dt/2 per joint (N m) in the stationary linear closed loop;
 /// `sampled` says whether the held input is y − C x̂_k (else y).
@@ -69,7 +55,7 @@ fn on_the_bdp_the_continuous_prediction_swings_far_beyond_the_command_within_a_p
     // BDP σ = 1e-8: 44 and 17 under the continuous prediction, 0.12 and 0.05 sampled;
     // SDP σ = 1e-7: 0.82 and 0.10 continuous, 0.13 and 0.02 sampled.
     for (file, sigma, least) in [("fig4_bdp.toml", 1e-8, 20.0), ("fig4_sdp.toml", 1e-7, 0.5)] {
-        let d = bicycle_design(file, sigma);
+        let d = spiking_support::shipped_design(file, sigma);
         let u_sd = torque_sd(&d);
         let cont = mid_period_swing(&d, &continuous_predictor(&d, 0.01).unwrap(), false);
         let samp = mid_period_swing(

@@ -68,18 +68,8 @@ fn logm_of_a_negative_real_eigenvalue_is_an_error_naming_the_matrix() {
 fn bicycle_predictors_have_a_real_logarithm_despite_their_conditioning() {
     // The bicycles' A_dt − L C have eigenvalues from 0.03 to 0.999 (condition ~1e7): the
     // plain Denman–Beavers iteration stagnated above its tolerance here.
-    use spindle::config::{ExperimentConfig, SHIPPED_EXPERIMENTS};
-    use spindle::experiments::sweep::Setup;
     for (file, sigma) in [("fig4_bdp.toml", 1e-7), ("fig4_sdp.toml", 1e-6)] {
-        let text = SHIPPED_EXPERIMENTS
-            .iter()
-            .find(|(n, _)| *n == file)
-            .unwrap()
-            .1;
-        let mut cfg = ExperimentConfig::parse(text, file).unwrap();
-        cfg.plant.file = None;
-        let setup = Setup::new(&cfg).unwrap();
-        let d = setup.design(&cfg, sigma).unwrap();
+        let d = spiking_support::shipped_design(file, sigma);
         let pred = continuous_predictor(&d, 0.01).unwrap();
         let m = &d.a_dt - &d.l * &d.c;
         let (phi, _) = spindle::network::latent::Propagator::phi_psi(&pred.a_c, 0.01);

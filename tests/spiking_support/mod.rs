@@ -50,3 +50,15 @@ pub fn cip(sigma: f64, duration_s: f64) -> Cip {
         target,
     }
 }
+
+/// The LQG design of a shipped experiment (its plant as embedded) at σ.
+pub fn shipped_design(file: &str, sigma: f64) -> LqgDesign {
+    let text = spindle::config::SHIPPED_EXPERIMENTS
+        .iter()
+        .find(|(n, _)| *n == file)
+        .unwrap_or_else(|| panic!("no shipped experiment {file}"))
+        .1;
+    let mut cfg = ExperimentConfig::parse(text, file).unwrap();
+    cfg.plant.file = None;
+    Setup::new(&cfg).unwrap().design(&cfg, sigma).unwrap()
+}
