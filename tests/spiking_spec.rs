@@ -119,3 +119,15 @@ fn decoder_norms_follow_the_scaling_rule() {
         .to_string()
         .contains("recurrent.neurons"));
 }
+
+#[test]
+fn an_unset_afferent_axis_is_left_out_of_the_serialised_spec() {
+    // Run folders hash the resolved spec: specs written before the option existed must keep
+    // their identity, so `--out` resumes them instead of calling them another experiment.
+    let spec = NetworkSpec::shipped("bicycle_sparse").unwrap();
+    let json = serde_json::to_value(&spec).unwrap();
+    assert!(json["recurrent"].get("afferent_axis_resolution").is_none());
+    let with = NetworkSpec::shipped("bicycle_signal").unwrap();
+    let json = serde_json::to_value(&with).unwrap();
+    assert_eq!(json["recurrent"]["afferent_axis_resolution"], 1.0);
+}

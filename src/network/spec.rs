@@ -160,7 +160,9 @@ pub struct RecurrentSpec {
     pub resolution_cap: f64,
     /// Under [`Metric::Sensitivity`]: the direction an afferent spike moves the estimate,
     /// L̃ = T⁻¹L_c, becomes one exact axis of the metric at this resolution, instead of
-    /// lying near (not on) the least sensitive eigendirection. None: no such axis.
+    /// lying near (not on) the least sensitive eigendirection. None: no such axis (and not
+    /// serialised, so run folders of specs without it keep their identity).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub afferent_axis_resolution: Option<f64>,
     pub lambda_per_s: f64,
     pub lambda_v_per_s: f64,
