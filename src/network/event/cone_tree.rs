@@ -858,16 +858,17 @@ impl ReadoutTree {
         let axis = (0..d)
             .max_by(|&a, &b| spread(a).total_cmp(&spread(b)))
             .unwrap_or(0);
+        let one_direction = spread(axis) <= 1e-12;
         let leaf_size = if self.dp > 2 {
             LEAF_SIZE_WIDE
-        } else if spread(axis) <= 1e-12 {
+        } else if one_direction {
             LEAF_SIZE_POOL
         } else {
             LEAF_SIZE
         };
         if hi - lo > leaf_size {
             let mid = part.len() / 2;
-            if spread(axis) <= 1e-12 {
+            if one_direction {
                 // One direction (a pool): split by threshold instead, so that the nodes of
                 // the later recruits are dismissed by their θ_min.
                 part.select_nth_unstable_by(mid, |&a, &b| {
@@ -1053,7 +1054,7 @@ impl ReadoutTree {
         let s_allow = 1e-12 * cx.norms.1 + far.slack;
         let (theta, trace) = (&self.theta[lo..hi], &self.trace[lo..hi]);
         for j in 0..len {
-            let m = along[j] - theta[j] - decay * trace[j] * (1.0 - 1e-12) + m_allow;
+            let m = leaf_margin(along[j], theta[j], trace[j], decay) + m_allow;
             let s = vel[j] + s_allow + self.lambda * decay * trace[j] * (1.0 + 1e-12);
             out[j] = root_no_branch(m.min(0.0), s, q.curv) * (1.0 - 1e-9);
         }
@@ -1073,7 +1074,7 @@ impl ReadoutTree {
     /// Scaled margin of position `pos` given its readout uᵀz̃ (traces lowered by 1e-12).
     #[inline(always)]
     fn margin_of(&self, pos: usize, along: f64, decay: f64) -> f64 {
-        along - self.theta[pos] - decay * self.trace[pos] * (1.0 - 1e-12)
+        leaf_margin(along, self.theta[pos], self.trace[pos], decay)
     }
 
     /// Unit direction of position `pos` (full coordinates).
@@ -1082,6 +1083,14 @@ impl ReadoutTree {
         let d = if D > 0 { D } else { self.d };
         &self.dirs[pos * d..(pos + 1) * d]
     }
+}
+
+/// A position's margin from its readout `along`, threshold and reset trace (the trace's
+/// decay rounded so the margin is not underestimated): one formula for single positions and
+/// for a leaf's lanes.
+#[inline(always)]
+fn leaf_margin(along: f64, theta: f64, trace: f64, decay: f64) -> f64 {
+    along - theta - decay * trace * (1.0 - 1e-12)
 }
 
 /// [`quadratic_root`] as selects rather than branches (the same numbers), for lanes.
