@@ -99,32 +99,76 @@ fn on_the_cip_both_predictions_stay_close_to_the_command() {
 }
 
 #[test]
-fn the_signal_code_network_stays_upright_on_the_sdp_for_seconds_with_every_layer_under_100_hz() {
-    // The paper's sensory model on a bicycle: afferents code y itself. 3 s warm-up + 6 s at
-    // σ = 1e-7, same noise as the rate run. Measured: RMSD ratio 1.27 (1.27 at 1e-6 too);
-    // afferent 40 Hz, recurrent 39-40 Hz, motor 75-76 Hz. Not a balancing controller yet: it
-    // falls 13-35 s into 60 s runs. This pins what it does reach, so a change that loses the
-    // short-term balance or pushes a layer past 100 Hz shows.
+fn the_signal_code_network_balances_the_sdp_like_the_rate_controller_at_two_sigmas_a_decade_apart()
+{
+    // The paper's sensory model on a bicycle: afferents code y itself. 3 s warm-up + 6 s, same
+    // noise as the rate run. Measured at σ = 1e-7 (seed 240300951): RMSD ratio 1.013, RMS lean
+    // difference 0.0037° against the rate RMSD 0.22° (1.7 %); afferent 16 Hz, recurrent 56 Hz,
+    // motor 38 Hz. The lean bound (10 % of the rate RMSD) is what fails first if the afferent
+    // budget breaks: with 100 afferents per sign at 0.03 s_y the same window gave 1.27.
     use spindle::network::spec::NetworkSpec;
     use spindle::Problem;
     let spec = NetworkSpec::shipped("bicycle_signal").unwrap();
-    let problem = Problem::sdp()
-        .unwrap()
-        .sigma(1e-7)
-        .seed(240300951)
-        .warmup_s(3.0)
-        .duration_s(6.0)
-        .store_spikes(false)
-        .build()
-        .unwrap();
-    let rate = problem.run_rate().unwrap();
-    let spiking = problem.run_spiking(&spec).unwrap();
-    assert!(!rate.outcome.fell && !spiking.outcome.fell);
-    for l in &spiking.layers {
-        eprintln!("{} n = {}: {:.1} Hz", l.layer, l.neurons, l.rate_hz);
-        assert!(l.rate_hz <= 100.0, "{} at {:.1} Hz", l.layer, l.rate_hz);
+    for sigma in [1e-7, 1e-6] {
+        let problem = Problem::sdp()
+            .unwrap()
+            .sigma(sigma)
+            .seed(240300951)
+            .warmup_s(3.0)
+            .duration_s(6.0)
+            .store_spikes(false)
+            .build()
+            .unwrap();
+        let rate = problem.run_rate().unwrap();
+        let spiking = problem.run_spiking(&spec).unwrap();
+        assert!(!rate.outcome.fell && !spiking.outcome.fell, "σ {sigma:e}");
+        for l in &spiking.layers {
+            eprintln!(
+                "σ {sigma:e}: {} n = {}: {:.1} Hz",
+                l.layer, l.neurons, l.rate_hz
+            );
+            assert!(
+                l.rate_hz <= 100.0,
+                "σ {sigma:e}: {} at {:.1} Hz",
+                l.layer,
+                l.rate_hz
+            );
+        }
+        let ratio = spiking.rmsd_deg() / rate.rmsd_deg();
+        let (a, b) = (rate.traces.state_column(1), spiking.traces.state_column(1));
+        assert_eq!(a.len(), b.len());
+        let diff = (a.iter().zip(&b).map(|(p, q)| (p - q).powi(2)).sum::<f64>() / a.len() as f64)
+            .sqrt()
+            .to_degrees();
+        eprintln!(
+            "σ {sigma:e}: ratio {ratio:.3}, lean difference {diff:.4}° (rate RMSD {:.4}°)",
+            rate.rmsd_deg()
+        );
+        assert!(ratio <= 1.25, "σ {sigma:e}: spiking/rate RMSD {ratio:.3}");
+        assert!(
+            diff <= 0.1 * rate.rmsd_deg(),
+            "σ {sigma:e}: lean difference {diff:.4}°"
+        );
     }
-    // One short window scatters (log-sd ≈ 0.3-0.45 between exact realisations): a wide bound.
-    let ratio = spiking.rmsd_deg() / rate.rmsd_deg();
-    assert!((0.5..2.5).contains(&ratio), "spiking/rate RMSD {ratio:.3}");
+}
+
+#[test]
+fn the_afferent_budget_covers_5_sd_of_y_and_keeps_the_steer_quantum_under_the_motor_resolution() {
+    // n·γ_a/(λ_a·t_ref) = 3750·0.002/(300·0.005) = 5 s_y. One afferent spike moves the steer
+    // target by |W L̃|·γ_a/λ_a: 7.7e3·0.002/300 = 0.052 s_u on the SDP, about 7× that on the BDP,
+    // whose estimator leans 7× harder on y.
+    use spindle::network::spec::NetworkSpec;
+    use spindle::Problem;
+    let spec = NetworkSpec::shipped("bicycle_signal").unwrap();
+    let budget = |plant: &str| {
+        let p = Problem::new(plant).unwrap().sigma(1e-7).build().unwrap();
+        p.compile(&spec).unwrap().afferent_budget()
+    };
+    let (sdp, bdp) = (budget("sdp"), budget("bdp"));
+    assert!((sdp.range_sd - 5.0).abs() < 1e-12, "{sdp:?}");
+    let q = sdp.torque_quantum_su[0];
+    assert!((0.045..0.06).contains(&q), "SDP steer quantum {q}");
+    assert!(q <= spec.motor.resolution / 3.0);
+    let r = bdp.torque_quantum_su[0] / q;
+    assert!((6.0..8.0).contains(&r), "BDP/SDP steer quantum {r}");
 }

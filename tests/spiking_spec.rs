@@ -129,5 +129,33 @@ fn an_unset_afferent_axis_is_left_out_of_the_serialised_spec() {
     assert!(json["recurrent"].get("afferent_axis_resolution").is_none());
     let with = NetworkSpec::shipped("bicycle_signal").unwrap();
     let json = serde_json::to_value(&with).unwrap();
-    assert_eq!(json["recurrent"]["afferent_axis_resolution"], 1.0);
+    assert_eq!(json["recurrent"]["afferent_axis_resolution"], 0.13);
+}
+
+#[test]
+fn the_default_prediction_is_left_out_of_the_serialised_spec_and_sampled_needs_the_signal_code() {
+    use spindle::network::spec::{AfferentCode, Prediction};
+    let mut spec = NetworkSpec::shipped("bicycle_signal").unwrap();
+    assert_eq!(spec.prediction, Prediction::Continuous);
+    let json = serde_json::to_value(&spec).unwrap();
+    assert!(json.get("prediction").is_none(), "{json}");
+    spec.prediction = Prediction::Sampled;
+    spec.validate().unwrap();
+    assert_eq!(
+        serde_json::to_value(&spec).unwrap()["prediction"],
+        "sampled"
+    );
+    spec.afferent_code = AfferentCode::Innovation;
+    let err = spec.validate().unwrap_err().to_string();
+    assert!(err.contains("prediction"), "{err}");
+    let text = std::fs::read_to_string("networks/bicycle_signal.toml").unwrap();
+    let parsed = NetworkSpec::parse(
+        &text.replace(
+            "\nafferent_code = \"signal\"\n",
+            "\nafferent_code = \"signal\"\nprediction = \"sampled\"\n",
+        ),
+        "t",
+    )
+    .unwrap();
+    assert_eq!(parsed.prediction, Prediction::Sampled);
 }

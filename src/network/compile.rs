@@ -13,6 +13,10 @@
 //! e_k = y_k − C x̂(t_k) (x̂ read from the recurrent layer at the sample, held), and the network
 //! runs the continuous equivalent of x̂_{k+1} = A_dt x̂_k + B_dt u_k + L e_k (A_c = logm(A_dt)/dt).
 //! Both equal the rate predictor at the samples; they differ in what the spikes must resolve.
+//! With `prediction = "sampled"` the signal code runs that second predictor too: afferents
+//! still code y, and the held −L̃·C(x̂(t_k) − x̄)/s_y enters the recurrent layer beside the
+//! efference copy. This removes the swing of the first form between samples (x̂(t) relaxing
+//! toward the held y's equilibrium), at the price of one internal sampled path.
 //! The bicycles need the second: their pelvic signal is almost fully predictable
 //! (sd(e)/sd(y) = 4e-4 on the BDP), so afferents coding y would have to resolve it to 1e-4.
 //!
@@ -29,13 +33,25 @@
 //! Afferents code δy/s_y and motor pools δu/s_u the same way, δ meaning "about the operating
 //! point" (y₀ = C x̄, ū = −K(x̄ − c)).
 //!
+//! **Afferent budget** ([`CompiledController::afferent_budget`]). A pool of n units with
+//! decoder γ_a, leak λ_a and refractory period t_ref codes at most |δy| = n·γ_a/(λ_a·t_ref)
+//! (units of s_y): beyond it every unit fires at 1/t_ref, the residual grows, and the estimate
+//! receives the sensory input late. The loop's |δy| must stay inside that range for the whole
+//! run (about 5 s_y for a minute). Each afferent spike kicks the recurrent layer by L̃γ_a/λ_a,
+//! so once the layer follows it the motor target jumps by q = |W L̃|·γ_a/λ_a (units of s_u).
+//! Under the signal code |W L̃| is the estimator's whole gain on y (7.7e3 on the SDP, 5.2e4 on
+//! the BDP for the steer), and a q near the motor resolution keeps the motor pools chasing the
+//! saw-tooth of kicks and prediction. The total afferent rate is λ_a·E|δy|/γ_a whatever n is,
+//! so q sets the afferent spike count: |W L̃|·E|δy|/q spikes per second.
+//!
 //! **Layers and latent state** (all blocks of one z; D = 2p + 2n + 3m):
 //!
 //! ```text
 //!  afferent (per channel c, sign s = ±):  ṗ_cs = −λ_V p_cs + λ_a [s·δy_c/s_y]₊   (held input)
 //!      unit u: V = γ_a p_cs, spike: p_cs −= γ_a, p_r += s·L̃_c γ_a/λ_a
 //!  recurrent:  ṗ_r = −λ_V p_r + (Ã + λI) ξ̂ + B̃ δu_sat                           (held input)
-//!              (efference = "motor_spikes": B̃ s_u (m̂⁺ − m̂⁻) in place of B̃ δu_sat)
+//!              (efference = "motor_spikes": B̃ s_u (m̂⁺ − m̂⁻) in place of B̃ δu_sat;
+//!               prediction = "sampled": also − L̃ C T ξ̂(t_k)/s_y, held)
 //!              ξ̂̇ = −λ ξ̂
 //!      neuron i: V = Γ_iᵀ p_r, spike: p_r −= Γ_i, ξ̂ += Γ_i, p_m += W Γ_i
 //!  motor (per joint j): ṗ_j = −λ_V p_j + λ_m (m̂⁺_j − m̂⁻_j) − λ (W ξ̂)_j
@@ -81,7 +97,7 @@ use rand_distr::StandardNormal;
 use serde::Serialize;
 
 use super::latent::{LatentNetwork, Population, Propagator};
-use super::spec::{AfferentCode, Efference, Metric, NetworkSpec, Readout};
+use super::spec::{AfferentCode, Efference, Metric, NetworkSpec, Prediction, Readout};
 use crate::control::lqg::LqgDesign;
 // Re-exported: callers and tests name them through this module too.
 pub use crate::control::linalg::{discrete_lyapunov, real_logm};
@@ -408,6 +424,17 @@ impl Layout {
     }
 }
 
+/// The afferent code's two limits ([`CompiledController::afferent_budget`]).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct AfferentBudget {
+    /// Largest |δy| one pool codes at its refractory limit, in units of s_y
+    /// (n·γ_a/(λ_a·t_ref); infinite without a refractory period).
+    pub range_sd: f64,
+    /// Per joint, how far one afferent spike moves the motor target, in units of s_u
+    /// (|W L̃|·γ_a/λ_a, the largest over sensed channels).
+    pub torque_quantum_su: Vec<f64>,
+}
+
 /// A compiled controller network and everything needed to drive and read it.
 #[derive(Clone, Debug)]
 pub struct CompiledController {
@@ -447,24 +474,34 @@ impl CompiledController {
         }
         let mut b = DVector::zeros(lay.dim);
         let la = self.spec.afferent.lambda_per_s;
-        let predicted = match self.spec.afferent_code {
-            AfferentCode::Signal => DVector::zeros(lay.p),
-            AfferentCode::Innovation => {
-                let dx = &self.coords * self.xi_hat(z);
-                &self.c * dx
-            }
+        let sampled = self.spec.prediction == Prediction::Sampled;
+        let predicted = if self.spec.afferent_code == AfferentCode::Innovation || sampled {
+            &self.c * (&self.coords * self.xi_hat(z))
+        } else {
+            DVector::zeros(lay.p)
+        };
+        // The signal code's sampled prediction reaches the recurrent layer, not the afferents.
+        let (to_afferents, to_recurrent) = if sampled {
+            (DVector::zeros(lay.p), predicted)
+        } else {
+            (predicted, DVector::zeros(lay.p))
         };
         for c in 0..lay.p {
-            let dy = (y[c] - self.norm.y0[c] - predicted[c]) / self.norm.y_scale[c];
+            let dy = (y[c] - self.norm.y0[c] - to_afferents[c]) / self.norm.y_scale[c];
             b[lay.aff_p + 2 * c] = la * dy.max(0.0);
             b[lay.aff_p + 2 * c + 1] = la * (-dy).max(0.0);
         }
+        let mut drive = -(&self.l_norm
+            * DVector::from_iterator(
+                lay.p,
+                (0..lay.p).map(|c| to_recurrent[c] / self.norm.y_scale[c]),
+            ));
         if self.spec.efference == Efference::Sampled {
             let du =
                 DVector::from_iterator(lay.m, (0..lay.m).map(|j| u_sat[j] - self.norm.u_bar[j]));
-            let drive = &self.b_norm * du;
-            b.rows_mut(lay.rec_p, lay.n).copy_from(&drive);
+            drive += &self.b_norm * du;
         }
+        b.rows_mut(lay.rec_p, lay.n).copy_from(&drive);
         Ok(b)
     }
 
@@ -490,6 +527,25 @@ impl CompiledController {
                 }),
             ),
             Readout::Linear => -(&self.k * (self.estimate(z) - &self.target)),
+        }
+    }
+
+    /// What the afferent code can carry (module docs, "Afferent budget").
+    pub fn afferent_budget(&self) -> AfferentBudget {
+        let a = &self.spec.afferent;
+        let (ga, la) = (self.spec.afferent_decoder(), a.lambda_per_s);
+        let range_sd = if a.refractory_s > 0.0 {
+            a.neurons_per_sign as f64 * ga / (la * a.refractory_s)
+        } else {
+            f64::INFINITY
+        };
+        let wl = &self.w_norm * &self.l_norm;
+        let torque_quantum_su = (0..wl.nrows())
+            .map(|j| wl.row(j).iter().fold(0.0_f64, |q, v| q.max(v.abs())) * ga / la)
+            .collect();
+        AfferentBudget {
+            range_sd,
+            torque_quantum_su,
         }
     }
 
@@ -519,7 +575,7 @@ pub fn compile_controller(
         });
     }
     let innovation = spec.afferent_code == AfferentCode::Innovation;
-    let pred = if innovation {
+    let pred = if innovation || spec.prediction == Prediction::Sampled {
         continuous_innovation_predictor(design, dt_s)?
     } else {
         continuous_predictor(design, dt_s)?

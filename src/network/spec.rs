@@ -10,6 +10,7 @@
 //! scaling = "fixed"         # ‖Γ_i‖ = resolution in every layer, or "inverse_n":
 //!                           # ‖Γ_i‖ = resolution / (layer size, per sign for pools)
 //! afferent_code = "signal"  # or "innovation": afferents code y − C x̂ (see AfferentCode)
+//! prediction = "continuous" # signal code only, or "sampled": C x̂ held per period (Prediction)
 //! metric = "stationary"     # or "sensitivity": recurrent coordinates weighted by what the
 //!                           # closed loop is sensitive to (see Metric)
 //! efference = "sampled"     # or "motor_spikes": the efference copy read from the motor pools
@@ -110,6 +111,29 @@ pub enum AfferentCode {
     Innovation,
 }
 
+/// How the signal code's recurrent layer subtracts the prediction C x̂ (a named option; the
+/// innovation code always samples it).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Prediction {
+    /// Inside the dynamics: x̂̇ = A_c x̂ + B_c u + L_c y with A_c = logm(A − LC)/dt. Exact at the
+    /// samples, but between them x̂(t) swings toward the held y's equilibrium (mid-period 44×
+    /// the rate controller's torque sd on the BDP, 0.8× on the SDP).
+    #[default]
+    Continuous,
+    /// Sampled: x̂̇ = A_c x̂ + B_c u + L_c (y − C x̂_k) with A_c = logm(A_dt)/dt, C x̂_k read from
+    /// the recurrent layer at the sample and held (an internal analog path; y still reaches
+    /// the recurrent layer through afferent spikes only). Also exact at the samples, with a
+    /// swing of 0.12× on the BDP.
+    Sampled,
+}
+
+impl Prediction {
+    fn is_continuous(&self) -> bool {
+        *self == Prediction::Continuous
+    }
+}
+
 /// The coordinates the recurrent layer codes (its decoders are random directions of equal
 /// norm in them, so the coding error is isotropic there).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -194,6 +218,10 @@ pub struct NetworkSpec {
     pub readout: Readout,
     pub scaling: Scaling,
     pub afferent_code: AfferentCode,
+    /// Left out of the serialised spec when continuous, so run-folder identities made before
+    /// the option existed still match.
+    #[serde(skip_serializing_if = "Prediction::is_continuous")]
+    pub prediction: Prediction,
     pub metric: Metric,
     pub efference: Efference,
     pub mode: SimMode,
@@ -215,6 +243,8 @@ struct SpecFile {
     scaling: Scaling,
     #[serde(default)]
     afferent_code: AfferentCode,
+    #[serde(default)]
+    prediction: Prediction,
     #[serde(default)]
     metric: Metric,
     #[serde(default)]
@@ -432,6 +462,7 @@ impl NetworkSpec {
             readout: f.readout,
             scaling: f.scaling,
             afferent_code: f.afferent_code,
+            prediction: f.prediction,
             metric: f.metric,
             efference: f.efference,
             mode,
@@ -509,6 +540,14 @@ impl NetworkSpec {
                     "only metric = \"sensitivity\" has axes to place it on",
                 ));
             }
+        }
+        if self.prediction == Prediction::Sampled && self.afferent_code == AfferentCode::Innovation
+        {
+            return Err(SpindleError::invalid(
+                "prediction",
+                "sampled",
+                "is the signal code's option: the innovation code always samples C x̂",
+            ));
         }
         if self.efference == Efference::MotorSpikes && self.readout == Readout::Linear {
             return Err(SpindleError::invalid(
