@@ -172,3 +172,43 @@ fn the_afferent_budget_covers_5_sd_of_y_and_keeps_the_steer_quantum_under_the_mo
     let r = bdp.torque_quantum_su[0] / q;
     assert!((6.0..8.0).contains(&r), "BDP/SDP steer quantum {r}");
 }
+
+#[test]
+fn with_the_sampled_prediction_the_signal_code_holds_the_bdp_torques_near_the_rate_controllers() {
+    // Open work, pinned: the BDP under the paper's sensory model (`bicycle_signal_bdp`, sampled
+    // prediction, 2 × 13 000 afferents). 1 s warm-up + 2 s at σ = 1e-8, same noise. Measured:
+    // torque RMS 1.09× (steer) and 1.13× (pelvis) the rate controller's, RMSD ratio 1.33,
+    // afferent 14 Hz, recurrent 151 Hz, motor 87 Hz. The same afferents with the continuous
+    // prediction: torque RMS 12× and 25×, so the bound below fails if the sampled path breaks.
+    use spindle::network::spec::NetworkSpec;
+    use spindle::Problem;
+    let spec = NetworkSpec::shipped("bicycle_signal_bdp").unwrap();
+    let problem = Problem::bdp()
+        .unwrap()
+        .sigma(1e-8)
+        .seed(240300951)
+        .warmup_s(1.0)
+        .duration_s(2.0)
+        .store_spikes(false)
+        .build()
+        .unwrap();
+    let rate = problem.run_rate().unwrap();
+    let spiking = problem.run_spiking(&spec).unwrap();
+    assert!(!rate.outcome.fell && !spiking.outcome.fell);
+    let rms = |v: &[f64]| (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt();
+    for j in 0..2 {
+        let r = rms(&spiking.traces.command_column(j)) / rms(&rate.traces.command_column(j));
+        eprintln!("joint {j}: torque RMS {r:.3}× the rate controller's");
+        assert!((0.6..1.6).contains(&r), "joint {j}: torque RMS {r:.3}×");
+    }
+    let afferent = spiking
+        .layers
+        .iter()
+        .find(|l| l.layer == "afferent")
+        .unwrap();
+    assert!(
+        afferent.rate_hz <= 30.0,
+        "afferent {:.1} Hz",
+        afferent.rate_hz
+    );
+}

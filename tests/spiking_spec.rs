@@ -14,11 +14,11 @@ fn every_shipped_spec_parses_and_sizes_grow() {
         assert_eq!(s.scaling, Scaling::Fixed);
         assert!(matches!(s.mode, SimMode::Event { .. }));
         // The CIP sizes grow; the bicycle specs are a separate line (innovation afferents,
-        // but for the one that runs the paper's signal code).
+        // but for the two that run the paper's signal code).
         let bicycle = name.starts_with("bicycle");
         assert_eq!(
             s.afferent_code,
-            if bicycle && *name != "bicycle_signal" {
+            if bicycle && !name.starts_with("bicycle_signal") {
                 AfferentCode::Innovation
             } else {
                 AfferentCode::Signal

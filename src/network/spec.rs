@@ -73,6 +73,10 @@ pub const SHIPPED_NETWORKS: &[(&str, &str)] = &[
         "bicycle_signal",
         include_str!("../../networks/bicycle_signal.toml"),
     ),
+    (
+        "bicycle_signal_bdp",
+        include_str!("../../networks/bicycle_signal_bdp.toml"),
+    ),
 ];
 
 /// How decoder norms follow the layer size.
