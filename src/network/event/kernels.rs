@@ -13,6 +13,10 @@
 pub(super) fn dot(a: &[f64], b: &[f64]) -> f64 {
     let n = a.len();
     let b = &b[..n];
+    if n < 8 {
+        // No accumulator holds a product: nalgebra's sum is +0 plus the products in order.
+        return a.iter().zip(b).fold(0.0, |s, (x, y)| s + x * y);
+    }
     let mut res = 0.0;
     let mut i = 0;
     let mut acc = [0.0f64; 8];
