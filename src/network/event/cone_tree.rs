@@ -35,6 +35,11 @@ const LEAF_SIZE_POOL: usize = 8;
 /// (at d_p = 6, 500 neurons: 4 costs +13 % instructions against 8, 16 −6 %, 32 −10 %, 64 −8 %).
 const LEAF_SIZE_WIDE: usize = 32;
 const NONE: u32 = u32::MAX;
+/// A node's second chord ends this factor past the first chord's root (bench scn, tree
+/// nodes per query at N = 1 600 / 1e4 / 1e5: one chord 17.8 / 45.3 / 77.7; a second at
+/// 1.05× 13.3 / 21.5 / 29.0, at 1.1× 13.0 / 22.0, at 1.3× 13.9 / 26.4, at 2× 16.0 / 34.8;
+/// two more at 1.05× 12.6 / 19.9 / 28.2, for another bound each).
+const CHORD_REACH: f64 = 1.05;
 
 #[derive(Debug, Clone)]
 struct Node {
@@ -82,6 +87,9 @@ struct ReadoutTree {
     /// Relative rounding allowance of the node bounds (times the full ‖z̃‖).
     tol: f64,
     lambda: f64,
+    /// (1 − 1e-9)/λ: how far a node's root may use the smallest trace of its members for
+    /// the slope as well (+∞ without decay).
+    trace_reach: f64,
     t_base: f64,
     /// (bits of t, e^{−λ(t − t_base)}) of the last query: the stepper asks at one time
     /// several times in a row, and the same inputs give the same number.
@@ -269,6 +277,7 @@ impl Forest {
                 proj,
                 tol: 1e-12 + 2.0 * (resid + (1.0 - shortest).max(0.0)),
                 lambda: pop.lambda_rho_per_s,
+                trace_reach: (1.0 - 1e-9) / pop.lambda_rho_per_s,
                 t_base: 0.0,
                 decay_at: Cell::new((f64::NAN.to_bits(), 0.0)),
                 nodes: Vec::new(),
@@ -691,7 +700,7 @@ impl ReadoutTree {
         // The smallest key offered since the last pop waits in `queued` instead of the heap:
         // a descent's best child is usually taken next, and then costs no heap step. Keys are
         // distinct, so the order of expansion is the heap's.
-        let mut queued = Some(heap_key(self.node_root::<DP>(0, cx), 0));
+        let mut queued = Some(heap_key(self.node_root::<DP>(0, cx, h), 0));
         let offer = |queued: &mut Option<u64>, frontier: &mut BinaryHeap<Reverse<u64>>, k: u64| {
             match queued {
                 Some(n) if *n <= k => frontier.push(Reverse(k)),
@@ -756,7 +765,7 @@ impl ReadoutTree {
                 }
             } else {
                 for child in [nd.left, nd.right] {
-                    let lb = self.node_root::<DP>(child as usize, cx);
+                    let lb = self.node_root::<DP>(child as usize, cx, c);
                     if lb < c {
                         offer(&mut queued, frontier, heap_key(lb, child));
                     }
@@ -1019,14 +1028,123 @@ impl ReadoutTree {
         (along * nd.cos_a + off * nd.sin_a).min(v.zpn) + slack
     }
 
-    /// Lower bound of the own roots (see `EventSim::own_root`) over node k.
+    /// Lower bound of the own roots (see `EventSim::own_root`) over node k, or +∞ when
+    /// none can be below the cut `c`.
+    ///
+    /// g(τ) = max over the node's directions of uᵀ(z̃ + τṽ) is convex, so on [0, T] it lies
+    /// below its chord: g(τ) ≤ g(0) + τ(g(T) − g(0))/T. With T the cut (raised by 1e-9, so a
+    /// member dismissed has its exact root above the cut) that chord is the node's readout
+    /// part of margin plus slope, taken jointly: the members' maxima of margin and of slope
+    /// are reached by different directions, and near a tie (a state moving along a cap of
+    /// directions) their sum is far looser than g(T). A member's trace enters its bound as
+    /// −decay·c_iR_i(1 − λτ), which for λτ ≤ 1 is largest for the smallest trace: margin
+    /// and slope both take the node's smallest trace, and T is at most 1/λ (lowered by
+    /// 1e-9). No member's root is below the root of that quadratic, or below T if it
+    /// has none before T; +∞ says T is the cut.
     #[inline(always)]
-    fn node_root<const DP: usize>(&self, k: usize, cx: &RootCtx) -> f64 {
+    fn node_root<const DP: usize>(&self, k: usize, cx: &RootCtx, c: f64) -> f64 {
         let q = cx.q;
-        let m = self.node_bound_in::<DP>(k, cx.near, cx.decay) + q.slack;
-        let s = self.cone_max::<DP>(k, cx.far)
-            + self.lambda * cx.decay * self.nodes[k].trace_max * (1.0 + 1e-12);
-        quadratic_root(m.min(0.0), s, q.curv) * (1.0 - 1e-9)
+        let nd = &self.nodes[k];
+        let (near, far) = (cx.near, cx.far);
+        // In a plane, z̃ and ṽ along and across the axis once: z̃ + τṽ's are then two
+        // products away.
+        let (mut az, mut xz, mut av, mut xv) = (0.0, 0.0, 0.0, 0.0);
+        let g0 = if DP == 2 {
+            let (c0, c1) = (self.centers[2 * k], self.centers[2 * k + 1]);
+            (az, xz) = (
+                c0 * near.zp[0] + c1 * near.zp[1],
+                c0 * near.zp[1] - c1 * near.zp[0],
+            );
+            (av, xv) = (
+                c0 * far.zp[0] + c1 * far.zp[1],
+                c0 * far.zp[1] - c1 * far.zp[0],
+            );
+            if az >= near.zpn * nd.cos_a {
+                near.zpn + near.slack
+            } else {
+                (az * nd.cos_a + xz.abs() * nd.sin_a).min(near.zpn) + near.slack
+            }
+        } else {
+            self.cone_max::<DP>(k, near)
+        };
+        let m = g0 - (nd.theta_min + cx.decay * nd.trace_min * (1.0 - 1e-12)) + q.slack;
+        if m >= 0.0 {
+            return 0.0;
+        }
+        if m == f64::NEG_INFINITY {
+            // Nobody in the node may fire.
+            return f64::INFINITY;
+        }
+        let cut = c * (1.0 + 1e-9);
+        let t = cut.min(self.trace_reach);
+        if DP == 1 || nd.sin_a < 1e-6 || t.is_nan() || t <= 0.0 || self.dp > 16 {
+            // One axis, one direction (a pool's nodes) or the whole circle: the chord is no
+            // tighter than the maxima taken apart (g is linear, or the bound is ‖z̃ + τṽ‖),
+            // and in the closed loop's pools it cost 1.5 % for nothing.
+            let s =
+                self.cone_max::<DP>(k, far) + self.lambda * cx.decay * nd.trace_max * (1.0 + 1e-12);
+            return quadratic_root(m, s, q.curv) * (1.0 - 1e-9);
+        }
+        let g = |t: f64| {
+            if DP == 2 {
+                let (a, x) = (az + t * av, (xz + t * xv).abs());
+                // Within the cone (β ≤ α, sin α ≥ 0) the bound is ‖z̃ + τṽ‖.
+                let top = if a * nd.sin_a >= x * nd.cos_a {
+                    (a * a + x * x).sqrt()
+                } else {
+                    a * nd.cos_a + x * nd.sin_a
+                };
+                top + near.slack + t * far.slack
+            } else {
+                self.cone_max_sum::<DP>(k, near, far, t)
+            }
+        };
+        let trace_slope = self.lambda * cx.decay * nd.trace_min * (1.0 + 1e-12);
+        let r = quadratic_root(m, (g(t) - g0) / t + trace_slope, q.curv);
+        if r < t {
+            // The chord over the whole cut is loose for a root well inside it: once more
+            // over [0, T₂], T₂ just past that root. No root is below T₂ if this chord has
+            // none before it.
+            let t2 = CHORD_REACH * r;
+            if t2 < t {
+                let r2 = quadratic_root(m, (g(t2) - g0) / t2 + trace_slope, q.curv);
+                return r.max(r2.min(t2)) * (1.0 - 1e-9);
+            }
+            r * (1.0 - 1e-9)
+        } else if t < cut {
+            t * (1.0 - 1e-9)
+        } else {
+            f64::INFINITY
+        }
+    }
+
+    /// Upper bound of uᵀ(z̃ + τṽ) over node k's directions for spans of up to 16
+    /// dimensions, z̃ and ṽ as `near` and `far` hold them (their allowances add:
+    /// tol(‖z̃‖ + τ‖ṽ‖)).
+    #[inline(always)]
+    fn cone_max_sum<const DP: usize>(
+        &self,
+        k: usize,
+        near: &Projected,
+        far: &Projected,
+        tau: f64,
+    ) -> f64 {
+        let nd = &self.nodes[k];
+        let slack = near.slack + tau * far.slack;
+        let dp = if DP > 0 { DP } else { self.dp };
+        let mut w = [0.0; 16];
+        for (j, o) in w[..dp].iter_mut().enumerate() {
+            *o = near.zp[j] + tau * far.zp[j];
+        }
+        let w = &w[..dp];
+        let wn = w.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let c = &self.centers[k * dp..(k + 1) * dp];
+        let along = dot_bound::<DP>(c, w);
+        if along >= wn * nd.cos_a {
+            return wn + slack;
+        }
+        let off = (wn * wn - along * along).max(0.0).sqrt();
+        (along * nd.cos_a + off * nd.sin_a).min(wn) + slack
     }
 
     /// Lower bounds of the own roots (see `EventSim::own_root`) of leaf positions lo..hi
