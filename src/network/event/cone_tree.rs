@@ -1040,7 +1040,8 @@ impl ReadoutTree {
     /// −decay·c_iR_i(1 − λτ), which for λτ ≤ 1 is largest for the smallest trace: margin
     /// and slope both take the node's smallest trace, and T is at most 1/λ (lowered by
     /// 1e-9). No member's root is below the root of that quadratic, or below T if it
-    /// has none before T; +∞ says T is the cut.
+    /// has none before T; +∞ says T is the cut. Planar spans only (see below); other
+    /// nodes keep the maxima taken apart.
     #[inline(always)]
     fn node_root<const DP: usize>(&self, k: usize, cx: &RootCtx, c: f64) -> f64 {
         let q = cx.q;
@@ -1077,27 +1078,25 @@ impl ReadoutTree {
         }
         let cut = c * (1.0 + 1e-9);
         let t = cut.min(self.trace_reach);
-        if DP == 1 || nd.sin_a < 1e-6 || t.is_nan() || t <= 0.0 || self.dp > 16 {
-            // One axis, one direction (a pool's nodes) or the whole circle: the chord is no
-            // tighter than the maxima taken apart (g is linear, or the bound is ‖z̃ + τṽ‖),
-            // and in the closed loop's pools it cost 1.5 % for nothing.
+        if DP != 2 || nd.sin_a < 1e-6 || t.is_nan() || t <= 0.0 {
+            // Planar spans only: in one direction (a pool's nodes) or the whole circle the
+            // chord is no tighter than the maxima taken apart (g is linear, or the bound is
+            // ‖z̃ + τṽ‖), and in the closed loop's pools it cost 1.5 % for nothing; in the
+            // BDP's 6-D span a chord's norm and root cost 7.5 % of the run for 4.6 % fewer
+            // nodes.
             let s =
                 self.cone_max::<DP>(k, far) + self.lambda * cx.decay * nd.trace_max * (1.0 + 1e-12);
             return quadratic_root(m, s, q.curv) * (1.0 - 1e-9);
         }
         let g = |t: f64| {
-            if DP == 2 {
-                let (a, x) = (az + t * av, (xz + t * xv).abs());
-                // Within the cone (β ≤ α, sin α ≥ 0) the bound is ‖z̃ + τṽ‖.
-                let top = if a * nd.sin_a >= x * nd.cos_a {
-                    (a * a + x * x).sqrt()
-                } else {
-                    a * nd.cos_a + x * nd.sin_a
-                };
-                top + near.slack + t * far.slack
+            let (a, x) = (az + t * av, (xz + t * xv).abs());
+            // Within the cone (β ≤ α, sin α ≥ 0) the bound is ‖z̃ + τṽ‖.
+            let top = if a * nd.sin_a >= x * nd.cos_a {
+                (a * a + x * x).sqrt()
             } else {
-                self.cone_max_sum::<DP>(k, near, far, t)
-            }
+                a * nd.cos_a + x * nd.sin_a
+            };
+            top + near.slack + t * far.slack
         };
         let trace_slope = self.lambda * cx.decay * nd.trace_min * (1.0 + 1e-12);
         let r = quadratic_root(m, (g(t) - g0) / t + trace_slope, q.curv);
@@ -1116,35 +1115,6 @@ impl ReadoutTree {
         } else {
             f64::INFINITY
         }
-    }
-
-    /// Upper bound of uᵀ(z̃ + τṽ) over node k's directions for spans of up to 16
-    /// dimensions, z̃ and ṽ as `near` and `far` hold them (their allowances add:
-    /// tol(‖z̃‖ + τ‖ṽ‖)).
-    #[inline(always)]
-    fn cone_max_sum<const DP: usize>(
-        &self,
-        k: usize,
-        near: &Projected,
-        far: &Projected,
-        tau: f64,
-    ) -> f64 {
-        let nd = &self.nodes[k];
-        let slack = near.slack + tau * far.slack;
-        let dp = if DP > 0 { DP } else { self.dp };
-        let mut w = [0.0; 16];
-        for (j, o) in w[..dp].iter_mut().enumerate() {
-            *o = near.zp[j] + tau * far.zp[j];
-        }
-        let w = &w[..dp];
-        let wn = w.iter().map(|v| v * v).sum::<f64>().sqrt();
-        let c = &self.centers[k * dp..(k + 1) * dp];
-        let along = dot_bound::<DP>(c, w);
-        if along >= wn * nd.cos_a {
-            return wn + slack;
-        }
-        let off = (wn * wn - along * along).max(0.0).sqrt();
-        (along * nd.cos_a + off * nd.sin_a).min(wn) + slack
     }
 
     /// Lower bounds of the own roots (see `EventSim::own_root`) of leaf positions lo..hi
