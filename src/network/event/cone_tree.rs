@@ -1099,14 +1099,16 @@ impl ReadoutTree {
             top + near.slack + t * far.slack
         };
         let trace_slope = self.lambda * cx.decay * nd.trace_min * (1.0 + 1e-12);
-        let r = quadratic_root(m, (g(t) - g0) / t + trace_slope, q.curv);
+        // Each chord's root in units of its T (m + ρ(ΔT + trace·T) + Cρ²T²/2): one division,
+        // the root's own.
+        let r = t * quadratic_root(m, g(t) - g0 + trace_slope * t, q.curv * t * t);
         if r < t {
             // The chord over the whole cut is loose for a root well inside it: once more
             // over [0, T₂], T₂ just past that root. No root is below T₂ if this chord has
             // none before it.
             let t2 = CHORD_REACH * r;
             if t2 < t {
-                let r2 = quadratic_root(m, (g(t2) - g0) / t2 + trace_slope, q.curv);
+                let r2 = t2 * quadratic_root(m, g(t2) - g0 + trace_slope * t2, q.curv * t2 * t2);
                 return r.max(r2.min(t2)) * (1.0 - 1e-9);
             }
             r * (1.0 - 1e-9)
