@@ -13,12 +13,12 @@
 //! e_k = y_k − C x̂(t_k) (x̂ read from the recurrent layer at the sample, held), and the network
 //! runs the continuous equivalent of x̂_{k+1} = A_dt x̂_k + B_dt u_k + L e_k (A_c = logm(A_dt)/dt).
 //! Both equal the rate predictor at the samples; they differ in what the spikes must resolve.
-//! With `prediction = "sampled"` the signal code runs that second predictor too: afferents
+//! On the bicycles the pelvic signal is almost fully predictable (sd(e)/sd(y) = 4e-4 on the
+//! BDP), so afferents coding y must resolve it far more finely (see "Afferent budget").
+//! With `prediction = "sampled"` the signal code runs the second predictor too: afferents
 //! still code y, and the held −L̃·C(x̂(t_k) − x̄)/s_y enters the recurrent layer beside the
 //! efference copy. This removes the swing of the first form between samples (x̂(t) relaxing
 //! toward the held y's equilibrium), at the price of one internal sampled path.
-//! The bicycles need the second: their pelvic signal is almost fully predictable
-//! (sd(e)/sd(y) = 4e-4 on the BDP), so afferents coding y would have to resolve it to 1e-4.
 //!
 //! **Coordinates.** The network codes ξ = T⁻¹(x̂ − x̄), the deviation from the estimator's
 //! equilibrium x̄. Under `metric = "stationary"` T = S = diag(stationary sd of x̂) from the
@@ -491,17 +491,20 @@ impl CompiledController {
             b[lay.aff_p + 2 * c] = la * dy.max(0.0);
             b[lay.aff_p + 2 * c + 1] = la * (-dy).max(0.0);
         }
-        let mut drive = -(&self.l_norm
-            * DVector::from_iterator(
-                lay.p,
-                (0..lay.p).map(|c| to_recurrent[c] / self.norm.y_scale[c]),
-            ));
         if self.spec.efference == Efference::Sampled {
             let du =
                 DVector::from_iterator(lay.m, (0..lay.m).map(|j| u_sat[j] - self.norm.u_bar[j]));
-            drive += &self.b_norm * du;
+            let drive = &self.b_norm * du;
+            b.rows_mut(lay.rec_p, lay.n).copy_from(&drive);
         }
-        b.rows_mut(lay.rec_p, lay.n).copy_from(&drive);
+        if sampled {
+            let e = DVector::from_iterator(
+                lay.p,
+                (0..lay.p).map(|c| to_recurrent[c] / self.norm.y_scale[c]),
+            );
+            let mut rows = b.rows_mut(lay.rec_p, lay.n);
+            rows -= &self.l_norm * e;
+        }
         Ok(b)
     }
 
