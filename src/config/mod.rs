@@ -49,6 +49,10 @@ pub const SHIPPED_EXPERIMENTS: &[(&str, &str)] = &[
         include_str!("../../experiments/sdp_spiking_vs_rate.toml"),
     ),
     (
+        "sdp_signal_vs_rate.toml",
+        include_str!("../../experiments/sdp_signal_vs_rate.toml"),
+    ),
+    (
         "fig4_bdp.toml",
         include_str!("../../experiments/fig4_bdp.toml"),
     ),
