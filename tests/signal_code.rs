@@ -98,30 +98,44 @@ fn on_the_cip_both_predictions_stay_close_to_the_command() {
     );
 }
 
+/// The rate and the spiking controller on the same noise of `plant` at `sigma`, seed 240300951.
+fn paired_runs(
+    plant: &str,
+    network: &str,
+    sigma: f64,
+    warmup_s: f64,
+    duration_s: f64,
+) -> (spindle::problem::LoopResult, spindle::problem::LoopResult) {
+    let spec = spindle::network::spec::NetworkSpec::shipped(network).unwrap();
+    let problem = spindle::Problem::new(plant)
+        .unwrap()
+        .sigma(sigma)
+        .seed(240300951)
+        .warmup_s(warmup_s)
+        .duration_s(duration_s)
+        .store_spikes(false)
+        .build()
+        .unwrap();
+    let rate = problem.run_rate().unwrap();
+    let spiking = problem.run_spiking(&spec).unwrap();
+    assert!(
+        !rate.outcome.fell && !spiking.outcome.fell,
+        "{plant} σ {sigma:e}"
+    );
+    (rate, spiking)
+}
+
 #[test]
 fn the_signal_code_network_balances_the_sdp_like_the_rate_controller_at_two_sigmas_a_decade_apart()
 {
     // The paper's sensory model on a bicycle: afferents code y itself. 3 s warm-up + 6 s, same
-    // noise as the rate run. Measured at σ = 1e-7 (seed 240300951): RMSD ratio 1.013, RMS lean
-    // difference 0.0037° against the rate RMSD 0.22° (1.7 %); afferent 16 Hz, recurrent 56 Hz,
-    // motor 38 Hz. The lean bound (10 % of the rate RMSD) is what fails first if the afferent
-    // budget breaks: with 100 afferents per sign at 0.03 s_y the same window gave 1.27.
-    use spindle::network::spec::NetworkSpec;
-    use spindle::Problem;
-    let spec = NetworkSpec::shipped("bicycle_signal").unwrap();
+    // noise as the rate run. Measured at σ = 1e-7: RMSD ratio 1.013, RMS lean difference
+    // 0.0037° against the rate RMSD 0.22° (1.7 %); afferent 16 Hz, recurrent 56 Hz, motor
+    // 38 Hz. The previous spec (100 afferents per sign at 0.03 s_y, beyond its afferent budget)
+    // gave ratio 1.27 and a lean difference of 118 % of the rate RMSD in the same window.
+    use spindle::analysis::stats::rms_difference;
     for sigma in [1e-7, 1e-6] {
-        let problem = Problem::sdp()
-            .unwrap()
-            .sigma(sigma)
-            .seed(240300951)
-            .warmup_s(3.0)
-            .duration_s(6.0)
-            .store_spikes(false)
-            .build()
-            .unwrap();
-        let rate = problem.run_rate().unwrap();
-        let spiking = problem.run_spiking(&spec).unwrap();
-        assert!(!rate.outcome.fell && !spiking.outcome.fell, "σ {sigma:e}");
+        let (rate, spiking) = paired_runs("sdp", "bicycle_signal", sigma, 3.0, 6.0);
         for l in &spiking.layers {
             eprintln!(
                 "σ {sigma:e}: {} n = {}: {:.1} Hz",
@@ -137,9 +151,7 @@ fn the_signal_code_network_balances_the_sdp_like_the_rate_controller_at_two_sigm
         let ratio = spiking.rmsd_deg() / rate.rmsd_deg();
         let (a, b) = (rate.traces.state_column(1), spiking.traces.state_column(1));
         assert_eq!(a.len(), b.len());
-        let diff = (a.iter().zip(&b).map(|(p, q)| (p - q).powi(2)).sum::<f64>() / a.len() as f64)
-            .sqrt()
-            .to_degrees();
+        let diff = rms_difference(&a, &b).to_degrees();
         eprintln!(
             "σ {sigma:e}: ratio {ratio:.3}, lean difference {diff:.4}° (rate RMSD {:.4}°)",
             rate.rmsd_deg()
@@ -180,22 +192,9 @@ fn with_the_sampled_prediction_the_signal_code_holds_the_bdp_torques_near_the_ra
     // torque RMS 1.09× (steer) and 1.13× (pelvis) the rate controller's, RMSD ratio 1.33,
     // afferent 14 Hz, recurrent 151 Hz, motor 87 Hz. The same afferents with the continuous
     // prediction: torque RMS 12× and 25×, so the bound below fails if the sampled path breaks.
-    use spindle::network::spec::NetworkSpec;
-    use spindle::Problem;
-    let spec = NetworkSpec::shipped("bicycle_signal_bdp").unwrap();
-    let problem = Problem::bdp()
-        .unwrap()
-        .sigma(1e-8)
-        .seed(240300951)
-        .warmup_s(1.0)
-        .duration_s(2.0)
-        .store_spikes(false)
-        .build()
-        .unwrap();
-    let rate = problem.run_rate().unwrap();
-    let spiking = problem.run_spiking(&spec).unwrap();
-    assert!(!rate.outcome.fell && !spiking.outcome.fell);
-    let rms = |v: &[f64]| (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt();
+    use spindle::analysis::stats::rmsd_about;
+    let (rate, spiking) = paired_runs("bdp", "bicycle_signal_bdp", 1e-8, 1.0, 2.0);
+    let rms = |v: &[f64]| rmsd_about(v, 0.0);
     for j in 0..2 {
         let r = rms(&spiking.traces.command_column(j)) / rms(&rate.traces.command_column(j));
         eprintln!("joint {j}: torque RMS {r:.3}× the rate controller's");

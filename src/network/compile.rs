@@ -474,20 +474,18 @@ impl CompiledController {
         }
         let mut b = DVector::zeros(lay.dim);
         let la = self.spec.afferent.lambda_per_s;
+        let innovation = self.spec.afferent_code == AfferentCode::Innovation;
         let sampled = self.spec.prediction == Prediction::Sampled;
-        let predicted = if self.spec.afferent_code == AfferentCode::Innovation || sampled {
+        let predicted = if innovation || sampled {
             &self.c * (&self.coords * self.xi_hat(z))
         } else {
             DVector::zeros(lay.p)
         };
-        // The signal code's sampled prediction reaches the recurrent layer, not the afferents.
-        let (to_afferents, to_recurrent) = if sampled {
-            (DVector::zeros(lay.p), predicted)
-        } else {
-            (predicted, DVector::zeros(lay.p))
-        };
         for c in 0..lay.p {
-            let dy = (y[c] - self.norm.y0[c] - to_afferents[c]) / self.norm.y_scale[c];
+            // The innovation code subtracts the prediction in the afferents; the signal code's
+            // sampled prediction reaches the recurrent layer instead (below).
+            let own = if innovation { predicted[c] } else { 0.0 };
+            let dy = (y[c] - self.norm.y0[c] - own) / self.norm.y_scale[c];
             b[lay.aff_p + 2 * c] = la * dy.max(0.0);
             b[lay.aff_p + 2 * c + 1] = la * (-dy).max(0.0);
         }
@@ -500,7 +498,7 @@ impl CompiledController {
         if sampled {
             let e = DVector::from_iterator(
                 lay.p,
-                (0..lay.p).map(|c| to_recurrent[c] / self.norm.y_scale[c]),
+                (0..lay.p).map(|c| predicted[c] / self.norm.y_scale[c]),
             );
             let mut rows = b.rows_mut(lay.rec_p, lay.n);
             rows -= &self.l_norm * e;
