@@ -188,9 +188,9 @@ fn the_afferent_budget_covers_5_sd_of_y_and_keeps_the_steer_quantum_under_the_mo
 #[test]
 fn with_the_sampled_prediction_the_signal_code_holds_the_bdp_torques_near_the_rate_controllers() {
     // Open work, pinned: the BDP under the paper's sensory model (`bicycle_signal_bdp`, sampled
-    // prediction, 2 × 13 000 afferents). 1 s warm-up + 2 s at σ = 1e-8, same noise. Measured:
-    // torque RMS 1.09× (steer) and 1.13× (pelvis) the rate controller's, RMSD ratio 1.33,
-    // afferent 14 Hz, recurrent 151 Hz, motor 87 Hz. The same afferents with the continuous
+    // prediction, 2 × 13 000 afferents, voltage leak 0.02/s). 1 s warm-up + 2 s at σ = 1e-8,
+    // same noise. Measured: torque RMS 1.22× (steer) and 1.09× (pelvis) the rate controller's
+    // (1.09× and 1.13× with the leak at 1/s). The same afferents with the continuous
     // prediction: torque RMS 12× and 25×, so the bound below fails if the sampled path breaks.
     use spindle::analysis::stats::rmsd_about;
     let (rate, spiking) = paired_runs("bdp", "bicycle_signal_bdp", 1e-8, 1.0, 2.0);
