@@ -28,7 +28,9 @@
 //! afferent_axis_resolution = 1.0  # sensitivity metric only, optional: the afferent kick
 //!                            # direction L̃ as one exact axis at this resolution
 //! lambda_per_s = 5.0        # readout decay λ
-//! lambda_v_per_s = 1.0      # voltage leak λ_V
+//! lambda_v_per_s = 1.0      # voltage leak λ_V of every layer (afferent and motor too): a pool
+//!                           # under a sustained command under-delivers by a bias growing at
+//!                           # λ_V times the error it hovers at (the BDP signal spec uses 0.02)
 //! mu = 0.0                  # costs relative to the decoder: μ = mu·‖Γ_i‖², ν = nu·‖Γ_i‖²
 //! nu = 0.02                 # νλ = 0.1‖Γ_i‖²: stops near-opposite neurons ping-ponging
 //! refractory_s = 0.0
@@ -193,6 +195,7 @@ pub struct RecurrentSpec {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub afferent_axis_resolution: Option<f64>,
     pub lambda_per_s: f64,
+    /// The voltage leak λ_V of every layer (module docs).
     pub lambda_v_per_s: f64,
     pub mu: f64,
     pub nu: f64,

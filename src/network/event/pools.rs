@@ -25,7 +25,7 @@ use crate::network::latent::{LatentNetwork, LatentState};
 #[derive(Debug, Clone)]
 pub(super) struct Pool {
     /// The coordinate c it reads.
-    pub(super) coord: usize,
+    coord: usize,
     /// Readout weight a: V = a·z_c.
     weight: f64,
     /// f = F_cc.
