@@ -755,7 +755,7 @@ impl ReadoutTree {
             if nd.left == NONE {
                 let len = nd.hi - nd.lo;
                 let mut lbs = [f64::INFINITY; LEAF_SIZE_WIDE];
-                self.leaf_roots::<DP>(nd.lo as usize, nd.hi as usize, cx, &mut lbs);
+                self.leaf_roots::<DP>(nd.lo as usize, nd.hi as usize, cx, c, &mut lbs);
                 let first = min_lane(&lbs[..len as usize]);
                 if lbs[first] < c {
                     let run = runs.len() as u32;
@@ -1123,9 +1123,18 @@ impl ReadoutTree {
     /// into `out`, from their leaf data (no exponential), with the readouts taken in the span
     /// (Pᵀu against Pᵀz̃: d_p products, not d; the span's allowance covers what the
     /// projection leaves out). The positions go side by side through each coordinate and
-    /// then through a root without branches, so the loops run over lanes.
+    /// then through a root without branches, so the loops run over lanes. In wide spans only
+    /// the positions whose bound reaches threshold by `cut` get a root (a square root and a
+    /// division), the others +∞: their root is past the cut, so no query keeps them.
     #[inline(always)]
-    fn leaf_roots<const DP: usize>(&self, lo: usize, hi: usize, cx: &RootCtx, out: &mut [f64]) {
+    fn leaf_roots<const DP: usize>(
+        &self,
+        lo: usize,
+        hi: usize,
+        cx: &RootCtx,
+        cut: f64,
+        out: &mut [f64],
+    ) {
         let (q, decay) = (cx.q, cx.decay);
         let (dp, n) = (if DP > 0 { DP } else { self.dp }, self.ids.len());
         let (near, far) = (cx.near, cx.far);
@@ -1143,10 +1152,43 @@ impl ReadoutTree {
         let m_allow = 1e-12 * cx.norms.0 + near.slack + q.slack;
         let s_allow = 1e-12 * cx.norms.1 + far.slack;
         let (theta, trace) = (&self.theta[lo..hi], &self.trace[lo..hi]);
+        let curv = q.curv;
+        if dp <= 2 {
+            // Narrow spans: the tree opens few leaves, and most of their positions are near.
+            for j in 0..len {
+                let m = leaf_margin(along[j], theta[j], trace[j], decay) + m_allow;
+                let s = vel[j] + s_allow + self.lambda * decay * trace[j] * (1.0 + 1e-12);
+                out[j] = root_no_branch(m.min(0.0), s, curv) * (1.0 - 1e-9);
+            }
+            return;
+        }
+        // Wide spans (BDP: −4 % CPU; bench scn in 2-D: +3.5 %, hence not there): the bound
+        // m + sτ + Cτ²/2 is convex (C ≥ 0) and starts below 0 unless m ≥ 0, so its root is
+        // below the cut only if it is ≥ 0 at the cut; tested a little past the cut, with the
+        // rounding of its three terms allowed for.
+        let at = if cut.is_finite() {
+            cut * (1.0 + 1e-6)
+        } else {
+            f64::MAX
+        };
+        let mut any = false;
         for j in 0..len {
             let m = leaf_margin(along[j], theta[j], trace[j], decay) + m_allow;
             let s = vel[j] + s_allow + self.lambda * decay * trace[j] * (1.0 + 1e-12);
-            out[j] = root_no_branch(m.min(0.0), s, q.curv) * (1.0 - 1e-9);
+            let (lin, quad) = (at * s, 0.5 * curv * at * at);
+            let reach = m + lin + quad + 1e-12 * (m.abs() + lin.abs() + quad);
+            let near_cut = m >= 0.0 || reach >= 0.0 || !cut.is_finite();
+            along[j] = m;
+            vel[j] = s;
+            out[j] = if near_cut { f64::NAN } else { f64::INFINITY };
+            any |= near_cut;
+        }
+        if any {
+            for j in 0..len {
+                if out[j].is_nan() {
+                    out[j] = root_no_branch(along[j].min(0.0), vel[j], curv) * (1.0 - 1e-9);
+                }
+            }
         }
     }
 
