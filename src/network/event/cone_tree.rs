@@ -79,6 +79,8 @@ struct Node {
 struct ReadoutTree {
     /// Index of the population.
     population: usize,
+    /// No pool spike can move these neurons' voltages, now or later (see [`Forest::build`]).
+    blind: bool,
     d: usize,
     /// Dimension d_p of the population's span.
     dp: usize,
@@ -135,10 +137,21 @@ struct Projected {
     slack: f64,
 }
 
-/// One tree per population, and where each neuron sits.
+/// A blind tree's last root query, kept while it holds: until `until` (absolute) no neuron
+/// of the tree can reach threshold except those in `roots` (neuron, absolute own root).
+#[derive(Debug, Clone, Default)]
+struct Proof {
+    until: f64,
+    roots: Vec<(u32, f64)>,
+}
+
+/// One tree per population (two where some of its neurons are blind to the pools), and
+/// where each neuron sits.
 #[derive(Debug, Clone)]
 pub(super) struct Forest {
     trees: Vec<ReadoutTree>,
+    /// Per tree, its standing proof (blind trees only; `until` = −∞ when there is none).
+    proofs: Vec<Proof>,
     /// (tree, position) of each neuron.
     place: Vec<(u32, u32)>,
     /// Depth-first stack of (node, its bound when pushed).
@@ -229,7 +242,12 @@ impl Projected {
 }
 
 impl Forest {
-    pub(super) fn build(net: &LatentNetwork) -> Self {
+    /// The forest of `net`; `blind[i]`: no feedforward pool's spike moves neuron i's voltage
+    /// at any later time (its readout is orthogonal to every F-invariant span a pool's jump
+    /// starts). Blind neurons of a population get a tree of their own, whose root query
+    /// holds across pool spikes: it is kept until a spike of anyone else, an eligibility
+    /// change in it, or [`Self::drop_proofs`].
+    pub(super) fn build(net: &LatentNetwork, blind: &[bool]) -> Self {
         let d = net.readout_rank();
         let n = net.neurons();
         let ap = net.readout_proj();
@@ -244,9 +262,16 @@ impl Forest {
         }
         let mut place = vec![(0, 0); n];
         let mut trees = Vec::new();
-        for (p, pop) in net.populations().iter().enumerate() {
+        let groups = net
+            .populations()
+            .iter()
+            .enumerate()
+            .flat_map(|(p, pop)| [true, false].map(|b| (p, pop, b)));
+        for (p, pop, is_blind) in groups {
             let mut ids: Vec<u32> = (0..n as u32)
-                .filter(|&i| net.population_of()[i as usize] as usize == p)
+                .filter(|&i| {
+                    net.population_of()[i as usize] as usize == p && blind[i as usize] == is_blind
+                })
                 .collect();
             if ids.is_empty() {
                 continue;
@@ -272,6 +297,7 @@ impl Forest {
             }
             let mut t = ReadoutTree {
                 population: p,
+                blind: is_blind,
                 d,
                 dp,
                 proj,
@@ -334,6 +360,13 @@ impl Forest {
             trees.push(t);
         }
         Forest {
+            proofs: vec![
+                Proof {
+                    until: f64::NEG_INFINITY,
+                    roots: Vec::new(),
+                };
+                trees.len()
+            ],
             trees,
             place,
             stack: Vec::new(),
@@ -346,6 +379,7 @@ impl Forest {
     /// Records neuron i's new trace value ρ_i(t) right after its spike at t, and whether it
     /// may fire again at t (`eligible`: false while refractory).
     pub(super) fn on_spike(&mut self, i: usize, rho: f64, t: f64, eligible: bool) {
+        self.drop_proofs();
         let (ti, pos) = self.place[i];
         let tree = &mut self.trees[ti as usize];
         let pos = pos as usize;
@@ -369,6 +403,7 @@ impl Forest {
     /// the query's time (a neuron flagged out is pruned unseen).
     pub(super) fn set_eligible(&mut self, i: usize, eligible: bool) {
         let (ti, pos) = self.place[i];
+        self.proofs[ti as usize].until = f64::NEG_INFINITY;
         let tree = &mut self.trees[ti as usize];
         if tree.set_live(pos as usize, eligible) {
             tree.refresh_up(pos as usize);
@@ -377,12 +412,20 @@ impl Forest {
 
     /// Every neuron's flag at once (a new silencing mask).
     pub(super) fn set_all_eligible(&mut self, eligible: impl Fn(usize) -> bool) {
+        self.drop_proofs();
         for tree in self.trees.iter_mut() {
             for pos in 0..tree.ids.len() {
                 tree.set_live(pos, eligible(tree.ids[pos] as usize));
             }
             tree.refresh_all();
         }
+    }
+
+    /// Forgets every standing proof (the input or the state changed).
+    pub(super) fn drop_proofs(&mut self) {
+        self.proofs
+            .iter_mut()
+            .for_each(|p| p.until = f64::NEG_INFINITY);
     }
 
     /// The candidates of a substep in one pass: every neuron whose upper scaled margin is
@@ -463,9 +506,25 @@ impl Forest {
         let znorm = z_read.iter().map(|v| v * v).sum::<f64>().sqrt();
         let mut best = q.floor;
         let Forest {
-            trees, stack, near, ..
+            trees,
+            proofs,
+            stack,
+            near,
+            ..
         } = self;
-        for tree in trees.iter() {
+        for (tree, proof) in trees.iter().zip(proofs.iter()) {
+            if q.proofs && tree.blind && proof.until > q.t_rho {
+                // Only the neurons whose own root the proof has reached can be over.
+                for &(id, r) in &proof.roots {
+                    if r <= q.t_rho {
+                        stats.voltage_evals += 1;
+                        if let Some(s) = exact(id as usize) {
+                            best = best.max(s);
+                        }
+                    }
+                }
+                continue;
+            }
             let decay = tree.decay(q.t_rho);
             // Upper bound of norm × m over the population, given an upper bound of m.
             let (w_lo, w_hi) = if q.by_excess {
@@ -572,6 +631,9 @@ pub(super) struct RootQuery<'a> {
     pub(super) slack: f64,
     pub(super) t_rho: f64,
     pub(super) limits: &'a [usize],
+    /// Use and keep the blind trees' proofs (the query is at `t_rho`, from the current
+    /// state, with every bound valid over `horizon`).
+    pub(super) proofs: bool,
 }
 
 impl Forest {
@@ -593,12 +655,24 @@ impl Forest {
         let mut h = q.horizon;
         let Forest {
             trees,
+            proofs,
             near,
             far,
             scratch,
             ..
         } = self;
-        for tree in trees.iter() {
+        let now = q.t_rho;
+        for (tree, proof) in trees.iter().zip(proofs.iter_mut()) {
+            let keep = q.proofs && tree.blind;
+            if keep && proof.until > now {
+                // Nothing that happened since moved these voltages: the proof stands.
+                h = h.min(proof.until - now);
+                out.extend(proof.roots.iter().map(|&(id, r)| (id, (r - now).max(0.0))));
+                continue;
+            }
+            // Under the running length, as for any tree: a kept proof is then shorter, but a
+            // blind tree's own full horizon cost the CIP closed loop 1 % more instructions.
+            let h_in = h;
             near.fill(tree, z_read, norms.0);
             far.fill(tree, v_read, norms.1);
             let cx = RootCtx {
@@ -612,20 +686,25 @@ impl Forest {
             // Spans of small dimension compiled apart (planar recurrent layers, pool axes,
             // the bicycles' 6-D estimate), so the per-node and per-leaf arithmetic has no
             // dispatch on the dimension.
-            h = match tree.dp {
-                1 => tree.roots_in::<1>(&cx, scratch, h, stats, &mut exact),
-                2 => tree.roots_in::<2>(&cx, scratch, h, stats, &mut exact),
-                3 => tree.roots_in::<3>(&cx, scratch, h, stats, &mut exact),
-                4 => tree.roots_in::<4>(&cx, scratch, h, stats, &mut exact),
-                6 => tree.roots_in::<6>(&cx, scratch, h, stats, &mut exact),
-                _ => tree.roots_in::<0>(&cx, scratch, h, stats, &mut exact),
+            let h_tree = match tree.dp {
+                1 => tree.roots_in::<1>(&cx, scratch, h_in, stats, &mut exact),
+                2 => tree.roots_in::<2>(&cx, scratch, h_in, stats, &mut exact),
+                3 => tree.roots_in::<3>(&cx, scratch, h_in, stats, &mut exact),
+                4 => tree.roots_in::<4>(&cx, scratch, h_in, stats, &mut exact),
+                6 => tree.roots_in::<6>(&cx, scratch, h_in, stats, &mut exact),
+                _ => tree.roots_in::<0>(&cx, scratch, h_in, stats, &mut exact),
             };
-            out.extend(
-                scratch
-                    .kept
-                    .iter()
-                    .map(|&(bits, id)| (id, f64::from_bits(bits))),
-            );
+            h = h.min(h_tree);
+            let kept = scratch
+                .kept
+                .iter()
+                .map(|&(bits, id)| (id, f64::from_bits(bits)));
+            out.extend(kept.clone());
+            if keep {
+                proof.until = now + h_tree;
+                proof.roots.clear();
+                proof.roots.extend(kept.map(|(id, r)| (id, now + r)));
+            }
         }
         h
     }
@@ -787,6 +866,9 @@ pub(super) struct MaxQuery {
     pub(super) t_rho: f64,
     pub(super) floor: f64,
     pub(super) by_excess: bool,
+    /// Skip the blind trees whose proof stands at `t_rho` (but for the neurons it leaves
+    /// open): valid at a spike instant of pools only.
+    pub(super) proofs: bool,
 }
 
 impl MaxQuery {
@@ -795,6 +877,7 @@ impl MaxQuery {
             t_rho,
             floor: f64::NEG_INFINITY,
             by_excess: false,
+            proofs: false,
         }
     }
 }

@@ -68,6 +68,19 @@
 //! this took the substeps per spike from 1.75 to 1.06 and the CPU down by 28 %, with the
 //! same spikes over the first 0.12 s (tested against the search, `schedule_pools = false`).
 //!
+//! **Blind trees** (`keep_blind_proofs`). A neuron whose readout is zero on every coordinate
+//! a pool's jump reaches through F (exact structural zeros) never feels a pool spike, now or
+//! later: with the pools' jumps Δ, a_iᵀe^{Fτ}Δ = 0. Such neurons get a tree of their own per
+//! population, and that tree's root query is kept as a proof, in absolute time: nobody in it
+//! reaches threshold before the query's length, except the neurons it listed, each not
+//! before its own root. The proof holds across pool spikes, so a substep that ends at a pool
+//! spike asks only the other trees again, and the instant after pool spikes checks only
+//! those trees plus the listed neurons whose root has come. Any other spike, an eligibility
+//! change in the tree, a new input or a new silencing mask ends it. In a compiled controller
+//! the motor pools are blind to the afferents, and with `recurrent.axis_neurons` so is the
+//! recurrent layer off the afferent axis: on the BDP signal network this took the tree nodes
+//! per spike from 55 to 18.
+//!
 //! **Arithmetic.** The stepper's products (F z + b, Uᵀz, the propagator's terms) run on slices
 //! in nalgebra's own operation order (`kernels`, `flow`): the same numbers as the nalgebra
 //! calls they replace. The propagator's series stops at half an ulp, and a term early when the
@@ -128,6 +141,9 @@ pub struct EventOptions {
     /// Schedule the feedforward pools in closed form (module docs); off, they are searched
     /// like every other neuron (the reference the schedule is tested against).
     pub schedule_pools: bool,
+    /// Keep the root query of the neurons no pool spike can reach (module docs, "Blind
+    /// trees") across pool spikes; off, every substep asks every tree again.
+    pub keep_blind_proofs: bool,
 }
 
 impl Default for EventOptions {
@@ -140,6 +156,7 @@ impl Default for EventOptions {
             max_list_candidates: 24,
             audit_instants: false,
             schedule_pools: true,
+            keep_blind_proofs: true,
         }
     }
 }
@@ -233,6 +250,8 @@ pub struct EventSim {
     pools: Vec<Pool>,
     /// Per neuron, (pool, position) if it is in a feedforward pool, else `NOT_POOLED`.
     pooled: Vec<(u32, u32)>,
+    /// Neurons in blind trees (module docs, "Blind trees").
+    blind_neurons: usize,
 }
 
 const NOT_POOLED: (u32, u32) = (u32::MAX, u32::MAX);
@@ -247,6 +266,37 @@ fn searchable(
     t: f64,
 ) -> bool {
     pooled[i] == NOT_POOLED && state.eligible(net, i, t)
+}
+
+/// Per neuron, whether no pool spike can move its voltage, now or at any later time: its
+/// readout is zero on every coordinate a pool's jump reaches through F (structural zeros, so
+/// the answer is exact). All false without pools.
+fn blind_to_pools(net: &LatentNetwork, pools: &[Pool]) -> Vec<bool> {
+    let (d, f, jumps, readout) = (net.dim(), net.f(), net.jumps(), net.readout());
+    let mut reached = vec![false; d];
+    let mut open = Vec::new();
+    for pool in pools {
+        for pos in 0..pool.len() {
+            let m = pool.neuron(pos);
+            for r in 0..d {
+                if jumps[(r, m)] != 0.0 && !reached[r] {
+                    reached[r] = true;
+                    open.push(r);
+                }
+            }
+        }
+    }
+    while let Some(c) = open.pop() {
+        for r in 0..d {
+            if f[(r, c)] != 0.0 && !reached[r] {
+                reached[r] = true;
+                open.push(r);
+            }
+        }
+    }
+    (0..net.neurons())
+        .map(|i| !pools.is_empty() && (0..d).all(|r| !reached[r] || readout[(r, i)] == 0.0))
+        .collect()
 }
 
 fn positive_time(field: &str, v: f64) -> Result<()> {
@@ -352,9 +402,15 @@ impl EventSim {
                 pooled[pool.neuron(pos)] = (k as u32, pos as u32);
             }
         }
+        let blind = if opts.keep_blind_proofs && opts.search == CandidateSearch::Tree {
+            blind_to_pools(&net, &pools)
+        } else {
+            vec![false; net.neurons()]
+        };
+        let blind_neurons = blind.iter().filter(|&&b| b).count();
         let tree = match opts.search {
             CandidateSearch::Tree => {
-                let mut forest = Forest::build(&net);
+                let mut forest = Forest::build(&net, &blind);
                 forest.set_all_eligible(|i| searchable(&pooled, &net, &state, i, state.t_s));
                 Some(forest)
             }
@@ -380,6 +436,7 @@ impl EventSim {
             pop_roots: Vec::new(),
             pools,
             pooled,
+            blind_neurons,
             net,
             state,
             flow,
@@ -404,6 +461,9 @@ impl EventSim {
     pub fn set_input(&mut self, b: DVector<f64>) -> Result<()> {
         check_input(&self.net, &b)?;
         self.b = b;
+        if let Some(tree) = self.tree.as_mut() {
+            tree.drop_proofs();
+        }
         Ok(())
     }
 
@@ -473,6 +533,11 @@ impl EventSim {
     /// How many neurons the feedforward pools hold (scheduled in closed form, module docs).
     pub fn scheduled_neurons(&self) -> usize {
         self.pools.iter().map(|p| p.len()).sum()
+    }
+    /// How many neurons no pool spike can reach, whose root queries outlast pool spikes
+    /// (module docs, "Blind trees"; 0 with the option off or the scan).
+    pub fn blind_neurons(&self) -> usize {
+        self.blind_neurons
     }
     /// Matrix exponentials computed so far (setup and cache misses).
     pub fn exponentials(&self) -> u64 {
@@ -686,6 +751,7 @@ impl EventSim {
             t_rho: t,
             floor: 0.0,
             by_excess: true,
+            proofs: self.opts.keep_blind_proofs,
         };
         tree.max_exact(z_read.as_slice(), q, &mut self.stats, |i| {
             if !state.eligible(net, i, t) {
@@ -916,6 +982,7 @@ impl EventSim {
                 slack,
                 t_rho: t,
                 limits: &self.root_limits,
+                proofs: self.opts.keep_blind_proofs,
             };
             let mut stats = self.stats;
             let mut roots = std::mem::take(&mut self.roots);
