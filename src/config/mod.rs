@@ -53,6 +53,10 @@ pub const SHIPPED_EXPERIMENTS: &[(&str, &str)] = &[
         include_str!("../../experiments/sdp_signal_vs_rate.toml"),
     ),
     (
+        "bdp_signal_vs_rate.toml",
+        include_str!("../../experiments/bdp_signal_vs_rate.toml"),
+    ),
+    (
         "fig4_bdp.toml",
         include_str!("../../experiments/fig4_bdp.toml"),
     ),
@@ -166,7 +170,7 @@ impl SpikingSection {
             )
         })?;
         if let Some(n) = self.neurons {
-            spec.recurrent.neurons = n;
+            spec.set_recurrent_neurons(n);
             spec.validate()?;
         }
         Ok(spec)

@@ -844,7 +844,7 @@ impl Experiment for ComparisonConfig {
         for i in 0..self.sigmas.len() {
             for (j, &n) in prep.neurons.iter().enumerate() {
                 let mut spec = prep.spec.clone();
-                spec.recurrent.neurons = n;
+                spec.set_recurrent_neurons(n);
                 let cost_s = sim_s * super::spiking_half::cost_per_sim_s(&spec, &self.plant.kind);
                 for r in 0..self.seeds {
                     v.push(PointSpec {
@@ -856,7 +856,7 @@ impl Experiment for ComparisonConfig {
         }
         if let Some((plan, i, j)) = prep.raster {
             let mut spec = prep.spec.clone();
-            spec.recurrent.neurons = prep.neurons[j];
+            spec.set_recurrent_neurons(prep.neurons[j]);
             v.push(PointSpec {
                 key: plan.key(&point_key(i, j, 0)),
                 cost_s: plan.sim_s(self.sim.warmup_s, self.control.dt_s)
@@ -873,7 +873,7 @@ impl Experiment for ComparisonConfig {
             None => prep.at(self, k),
         };
         let mut spec = prep.spec.clone();
-        spec.recurrent.neurons = prep.neurons[j];
+        spec.set_recurrent_neurons(prep.neurons[j]);
         let silencing = self.silencing.as_ref().map(|s| Silencing {
             at_s: s.at_s,
             fraction: s.fraction,

@@ -422,7 +422,7 @@ impl ScalingConfig {
         let rule = &self.rules[r];
         let mut spec = self.base()?.spec()?.clone();
         spec.scaling = rule.scaling;
-        spec.recurrent.neurons = n;
+        spec.set_recurrent_neurons(n);
         spec.recurrent.resolution = rule.recurrent_resolution;
         spec.afferent.resolution = rule.afferent_resolution;
         spec.motor.resolution = rule.motor_resolution;

@@ -252,7 +252,7 @@ impl SilencingConfig {
     /// The network of seed index `j`.
     pub fn spec_for(&self, j: usize) -> Result<NetworkSpec> {
         let mut spec = self.base()?.spec()?.clone();
-        spec.recurrent.neurons = self.neurons as usize;
+        spec.set_recurrent_neurons(self.neurons as usize);
         spec.seed = mix_seed(spec.seed, 1, j as u64);
         Ok(spec)
     }

@@ -29,7 +29,14 @@
 //! formulas below hold with S replaced by T. With `afferent_axis_resolution`, V's first
 //! column is S⁻¹L_c normalised (the direction every afferent spike moves the estimate) and
 //! the others are the sensitivity's eigendirections within its orthogonal complement, so an
-//! afferent spike moves ξ along one axis only.
+//! afferent spike moves ξ along one axis only. With `axis_neurons` as well, that many
+//! recurrent neurons code the axes alone (decoders ±‖Γ‖e_c, thresholds staggered as a pool's
+//! recruits, [`AXIS_SPREAD`]) and the others code the complement alone (decoders with zero
+//! axis components), and L̃'s rounding off the axes is set to zero. An afferent spike then
+//! moves the axis neurons' voltages only, exactly, so the event engine keeps the other
+//! neurons' proofs across afferent spikes (`network::event`, "Blind trees"); the large
+//! in- and outflows of the signal code along the axis (afferent kicks against the sampled
+//! prediction) are absorbed by the axis neurons, one at a time.
 //! Afferents code δy/s_y and motor pools δu/s_u the same way, δ meaning "about the operating
 //! point" (y₀ = C x̄, ū = −K(x̄ − c)).
 //!
@@ -102,6 +109,10 @@ use crate::control::lqg::LqgDesign;
 // Re-exported: callers and tests name them through this module too.
 pub use crate::control::linalg::{discrete_lyapunov, real_logm};
 use crate::error::{Result, SpindleError};
+
+/// Threshold spread of the axis neurons (spec `recurrent.axis_neurons`): the k-th of each
+/// sign has threshold (1 + AXIS_SPREAD·k/(n/2))‖Γ‖²/2 + costs, as a pool's recruits.
+pub const AXIS_SPREAD: f64 = 0.5;
 
 /// Layer (= population) indices, as recorded in spike rasters.
 pub const LAYER_AFFERENT: u8 = 0;
@@ -623,7 +634,14 @@ pub fn compile_controller(
     let (s, s_inv) = coordinates(spec, design, &x_scale, &cov_xh, &pred.l_c)?;
     let a_norm = &s_inv * &pred.a_c * &s;
     let b_norm = &s_inv * &pred.b_c;
-    let l_norm = &s_inv * &pred.l_c * DMatrix::from_diagonal(&DVector::from_column_slice(&y_scale));
+    let mut l_norm =
+        &s_inv * &pred.l_c * DMatrix::from_diagonal(&DVector::from_column_slice(&y_scale));
+    let axis_neurons = spec.recurrent.axis_neurons;
+    if axis_neurons > 0 {
+        // L̃ lies on the first p axes by construction; what is off them is rounding, and the
+        // axis neurons' split needs it to be exactly nothing.
+        l_norm.view_mut((p, 0), (n - p, p)).fill(0.0);
+    }
     let w_norm =
         -(DMatrix::from_diagonal(&DVector::from_iterator(m, u_scale.iter().map(|v| 1.0 / v)))
             * &design.k
@@ -641,14 +659,24 @@ pub fn compile_controller(
     let (lam, lam_v) = (rec.lambda_per_s, rec.lambda_v_per_s);
     let (la, lm) = (spec.afferent.lambda_per_s, spec.motor.lambda_per_s);
 
-    // Recurrent decoders: random unit directions (seeded) × resolution.
+    // Recurrent decoders: random unit directions (seeded) × resolution; with axis neurons,
+    // the first of them within the afferent axes, the rest within their complement.
     let gnorm = spec.recurrent_decoder_norm();
     let mut rng = ChaCha8Rng::seed_from_u64(spec.seed);
     let gamma = DMatrix::from_fn(n, lay.n_rec, |_, _| 0.0);
     let mut gamma = gamma;
     for i in 0..lay.n_rec {
+        let (on_axis, off_axis) = (i < axis_neurons, axis_neurons > 0 && i >= axis_neurons);
         let v = loop {
-            let v = DVector::from_fn(n, |_, _| rng.sample::<f64, _>(StandardNormal));
+            let mut v = DVector::from_fn(n, |_, _| rng.sample::<f64, _>(StandardNormal));
+            if on_axis {
+                v.rows_mut(p, n - p).fill(0.0);
+                if p == 1 {
+                    v[0] = if i % 2 == 0 { 1.0 } else { -1.0 };
+                }
+            } else if off_axis {
+                v.rows_mut(0, p).fill(0.0);
+            }
             let nv = v.norm();
             if nv > 1e-6 {
                 break v / nv;
@@ -733,7 +761,13 @@ pub fn compile_controller(
         for j in 0..m {
             jumps[(lay.mot_p + j, col)] = wg[(j, i)];
         }
-        thresholds.push(0.5 * (gamma.column(i).norm_squared() + extra));
+        // Axis neurons share a few directions: staggered like a pool's, so one fires at a time.
+        let stagger = if i < axis_neurons {
+            1.0 + AXIS_SPREAD * (i / 2 + 1) as f64 / (axis_neurons / 2) as f64
+        } else {
+            1.0
+        };
+        thresholds.push(0.5 * (stagger * gamma.column(i).norm_squared() + extra));
         population_of.push(LAYER_RECURRENT);
         col += 1;
     }

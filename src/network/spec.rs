@@ -27,6 +27,8 @@
 //! resolution_cap = 0.1      # sensitivity metric only: the coarsest resolution allowed
 //! afferent_axis_resolution = 1.0  # sensitivity metric only, optional: the afferent kick
 //!                            # direction L̃ as one exact axis at this resolution
+//! axis_neurons = 0          # optional, with an axis: neurons that code the axis alone (the
+//!                           # others its complement), so afferent spikes move only them
 //! lambda_per_s = 5.0        # readout decay λ
 //! lambda_v_per_s = 1.0      # voltage leak λ_V of every layer (afferent and motor too): a pool
 //!                           # under a sustained command under-delivers by a bias growing at
@@ -78,6 +80,10 @@ pub const SHIPPED_NETWORKS: &[(&str, &str)] = &[
     (
         "bicycle_signal_bdp",
         include_str!("../../networks/bicycle_signal_bdp.toml"),
+    ),
+    (
+        "bicycle_signal_bdp_axis",
+        include_str!("../../networks/bicycle_signal_bdp_axis.toml"),
     ),
 ];
 
@@ -194,6 +200,12 @@ pub struct RecurrentSpec {
     /// serialised, so run folders of specs without it keep their identity).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub afferent_axis_resolution: Option<f64>,
+    /// With an afferent axis: this many of the neurons code the axis alone (decoders ±Γ
+    /// along it, thresholds staggered as a pool's), the others its complement alone, so an
+    /// afferent spike moves only the axis neurons' voltages (compile module docs). 0: every
+    /// decoder is a random direction of the whole space (not serialised then).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub axis_neurons: usize,
     pub lambda_per_s: f64,
     /// The voltage leak λ_V of every layer (module docs).
     pub lambda_v_per_s: f64,
@@ -292,6 +304,8 @@ struct RecurrentSection {
     resolution_cap: Option<f64>,
     #[serde(default)]
     afferent_axis_resolution: Option<f64>,
+    #[serde(default)]
+    axis_neurons: i64,
     lambda_per_s: f64,
     lambda_v_per_s: f64,
     #[serde(default)]
@@ -337,6 +351,19 @@ fn non_negative(field: &str, v: f64) -> Result<()> {
     } else {
         Err(SpindleError::invalid(field, v, "must be finite and ≥ 0"))
     }
+}
+
+/// A count that may be 0 (an option left off).
+fn count(field: &str, v: i64) -> Result<usize> {
+    if v == 0 {
+        Ok(0)
+    } else {
+        size(field, v)
+    }
+}
+
+fn is_zero(v: &usize) -> bool {
+    *v == 0
 }
 
 fn size(field: &str, v: i64) -> Result<usize> {
@@ -478,6 +505,7 @@ impl NetworkSpec {
                 resolution: r.resolution,
                 resolution_cap: r.resolution_cap.unwrap_or(DEFAULT_RESOLUTION_CAP),
                 afferent_axis_resolution: r.afferent_axis_resolution,
+                axis_neurons: count("recurrent.axis_neurons", r.axis_neurons)?,
                 lambda_per_s: r.lambda_per_s,
                 lambda_v_per_s: r.lambda_v_per_s,
                 mu: r.mu,
@@ -537,6 +565,25 @@ impl NetworkSpec {
                     r.resolution
                 ),
             ));
+        }
+        if r.axis_neurons > 0 {
+            if r.afferent_axis_resolution.is_none() {
+                return Err(SpindleError::invalid(
+                    "recurrent.axis_neurons",
+                    r.axis_neurons,
+                    "needs recurrent.afferent_axis_resolution (the axis they code)",
+                ));
+            }
+            if r.axis_neurons >= r.neurons || !r.axis_neurons.is_multiple_of(2) {
+                return Err(SpindleError::invalid(
+                    "recurrent.axis_neurons",
+                    r.axis_neurons,
+                    format!(
+                        "must be even (one half per sign) and below recurrent.neurons ({})",
+                        r.neurons
+                    ),
+                ));
+            }
         }
         if let Some(axis) = r.afferent_axis_resolution {
             positive("recurrent.afferent_axis_resolution", axis)?;
@@ -603,11 +650,23 @@ impl NetworkSpec {
         )
     }
 
+    /// Sets the recurrent layer's size; axis neurons keep their share of it (even, and at
+    /// least one per sign while the layer has room for a complement).
+    pub fn set_recurrent_neurons(&mut self, n: usize) {
+        let r = &mut self.recurrent;
+        if r.axis_neurons > 0 {
+            let share = r.axis_neurons as f64 / r.neurons as f64;
+            let pairs = ((share * n as f64 / 2.0).round() as usize).max(1);
+            r.axis_neurons = (2 * pairs).min(n.saturating_sub(1) & !1);
+        }
+        r.neurons = n;
+    }
+
     /// A copy with every layer resized by `factor` (pools at least 1 per sign), the others
     /// unchanged: for network-size scaling studies under [`Scaling::InverseN`].
     pub fn resized(&self, recurrent: usize, pools_factor: f64) -> Self {
         let mut s = self.clone();
-        s.recurrent.neurons = recurrent;
+        s.set_recurrent_neurons(recurrent);
         let f = |n: usize| ((n as f64 * pools_factor).round() as usize).max(1);
         s.afferent.neurons_per_sign = f(s.afferent.neurons_per_sign);
         s.motor.neurons_per_sign = f(s.motor.neurons_per_sign);
