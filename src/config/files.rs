@@ -227,7 +227,10 @@ impl Files {
             )
         } else if let Some(base) = &self.base_dir {
             let path = base.join(reference);
-            (read_bounded(&path)?, path.display().to_string())
+            // The error names the field that points at the file, not only the path.
+            let text = read_bounded(&path)
+                .map_err(|e| SpindleError::invalid(field, reference, e.to_string()))?;
+            (text, path.display().to_string())
         } else {
             let text = shipped_file(reference).ok_or_else(|| {
                 SpindleError::invalid(
