@@ -211,3 +211,35 @@ fn with_the_sampled_prediction_the_signal_code_holds_the_bdp_torques_near_the_ra
         afferent.rate_hz
     );
 }
+
+#[test]
+fn split_along_the_afferent_axis_the_bdp_network_fires_under_30_hz_in_every_layer() {
+    // `bicycle_signal_bdp_axis`: the recurrent layer split along the afferent axis, the axis
+    // neurons' thresholds 1.5 afferent kicks apart after a spike. Same noise, 3 s + 3 s, two σ
+    // a decade apart. Measured: every layer under 30 Hz (afferent 19–24, recurrent 25–26,
+    // motor 4); without the gap the axis neurons fire 1.7e5 spikes per second in ± pairs
+    // (recurrent ≈ 160 Hz), so the recurrent bound fails if the gap is lost. Over a minute
+    // (README) the RMSD ratio is 1.17–1.34×; 3 s windows scatter far more (0.63× and 1.72×
+    // here: the trajectories part within seconds), so the ratio is only bounded loosely.
+    for sigma in [1e-8, 1e-7] {
+        let (rate, spiking) = paired_runs("bdp", "bicycle_signal_bdp_axis", sigma, 3.0, 3.0);
+        for l in &spiking.layers {
+            eprintln!(
+                "σ {sigma:e}: {} n = {}: {:.1} Hz",
+                l.layer, l.neurons, l.rate_hz
+            );
+            assert!(
+                l.rate_hz <= 30.0,
+                "σ {sigma:e}: {} at {:.1} Hz",
+                l.layer,
+                l.rate_hz
+            );
+        }
+        let ratio = spiking.rmsd_deg() / rate.rmsd_deg();
+        eprintln!("σ {sigma:e}: spiking/rate RMSD {ratio:.3}");
+        assert!(
+            (0.33..3.0).contains(&ratio),
+            "σ {sigma:e}: ratio {ratio:.3}"
+        );
+    }
+}

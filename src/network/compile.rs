@@ -36,7 +36,11 @@
 //! moves the axis neurons' voltages only, exactly, so the event engine keeps the other
 //! neurons' proofs across afferent spikes (`network::event`, "Blind trees"); the large
 //! in- and outflows of the signal code along the axis (afferent kicks against the sampled
-//! prediction) are absorbed by the axis neurons, one at a time.
+//! prediction) are absorbed by the axis neurons, one at a time. After a spike the error
+//! along the axis lies (cost)/‖Γ‖ inside the opposite threshold; [`AXIS_KICK_GAP`] keeps that
+//! gap at 1.5 afferent kicks, as the kicks would otherwise fire the opposite sign at once (on
+//! the BDP with a gap of 0.1‖Γ‖ against kicks of 0.27‖Γ‖: 1.7e5 axis spikes per second,
+//! alternating in sign; with the gap, 50).
 //! Afferents code δy/s_y and motor pools δu/s_u the same way, δ meaning "about the operating
 //! point" (y₀ = C x̄, ū = −K(x̄ − c)).
 //!
@@ -113,6 +117,10 @@ use crate::error::{Result, SpindleError};
 /// Threshold spread of the axis neurons (spec `recurrent.axis_neurons`): the k-th of each
 /// sign has threshold (1 + AXIS_SPREAD·k/(n/2))‖Γ‖²/2 + costs, as a pool's recruits.
 pub const AXIS_SPREAD: f64 = 0.5;
+/// After an axis neuron's spike the opposite sign's threshold lies this many afferent kicks
+/// away (spec costs permitting more): with the costs' usual gap of 0.1‖Γ‖ against kicks of
+/// 0.27‖Γ‖ on the BDP, every spike was answered by one of the other sign at the next kick.
+pub const AXIS_KICK_GAP: f64 = 1.5;
 
 /// Layer (= population) indices, as recorded in spike rasters.
 pub const LAYER_AFFERENT: u8 = 0;
@@ -749,6 +757,10 @@ pub fn compile_controller(
         }
     }
     let wg = &w_norm * &gamma;
+    // How far one afferent spike moves ξ along the axes (ξ units).
+    let axis_kick = (0..p)
+        .map(|c| l_norm.column(c).norm() * ga / la)
+        .fold(0.0, f64::max);
     // Costs are relative to ‖Γ_i‖² (spec docs), so a spec keeps its meaning under inverse_n.
     let g2 = gnorm * gnorm;
     let extra = g2 * (rec.nu * lam + rec.mu * lam * lam);
@@ -761,13 +773,18 @@ pub fn compile_controller(
         for j in 0..m {
             jumps[(lay.mot_p + j, col)] = wg[(j, i)];
         }
-        // Axis neurons share a few directions: staggered like a pool's, so one fires at a time.
-        let stagger = if i < axis_neurons {
-            1.0 + AXIS_SPREAD * (i / 2 + 1) as f64 / (axis_neurons / 2) as f64
+        // Axis neurons share a few directions: staggered like a pool's, so one fires at a time,
+        // and a gap after each spike wider than an afferent kick (module docs).
+        let (stagger, cost) = if i < axis_neurons {
+            let rank = (i / 2 + 1) as f64 / (axis_neurons / 2) as f64;
+            (
+                1.0 + AXIS_SPREAD * rank,
+                extra.max(AXIS_KICK_GAP * gnorm * axis_kick),
+            )
         } else {
-            1.0
+            (1.0, extra)
         };
-        thresholds.push(0.5 * (stagger * gamma.column(i).norm_squared() + extra));
+        thresholds.push(0.5 * (stagger * gamma.column(i).norm_squared() + cost));
         population_of.push(LAYER_RECURRENT);
         col += 1;
     }

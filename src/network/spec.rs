@@ -201,9 +201,10 @@ pub struct RecurrentSpec {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub afferent_axis_resolution: Option<f64>,
     /// With an afferent axis: this many of the neurons code the axis alone (decoders ±Γ
-    /// along it, thresholds staggered as a pool's), the others its complement alone, so an
-    /// afferent spike moves only the axis neurons' voltages (compile module docs). 0: every
-    /// decoder is a random direction of the whole space (not serialised then).
+    /// along it, thresholds staggered as a pool's and at least 1.5 afferent kicks apart
+    /// after a spike), the others its complement alone, so an afferent spike moves only the
+    /// axis neurons' voltages (compile module docs). 0: every decoder is a random direction
+    /// of the whole space (not serialised then).
     #[serde(skip_serializing_if = "is_zero")]
     pub axis_neurons: usize,
     pub lambda_per_s: f64,
