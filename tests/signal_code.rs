@@ -132,35 +132,42 @@ fn the_signal_code_network_balances_the_sdp_like_the_rate_controller_at_two_sigm
     // noise as the rate run. Measured at σ = 1e-7: RMSD ratio 1.013, RMS lean difference
     // 0.0037° against the rate RMSD 0.22° (1.7 %); afferent 16 Hz, recurrent 56 Hz, motor
     // 38 Hz. The previous spec (100 afferents per sign at 0.03 s_y, beyond its afferent budget)
-    // gave ratio 1.27 and a lean difference of 118 % of the rate RMSD in the same window.
+    // gave ratio 1.27 and a lean difference of 118 % of the rate RMSD in the same window. The
+    // split network (`bicycle_signal_axis`, what the experiments use) keeps every layer under
+    // 30 Hz (recurrent ≈ 8, motor ≈ 8).
     use spindle::analysis::stats::rms_difference;
-    for sigma in [1e-7, 1e-6] {
-        let (rate, spiking) = paired_runs("sdp", "bicycle_signal", sigma, 3.0, 6.0);
-        for l in &spiking.layers {
+    for (network, bound_hz) in [("bicycle_signal", 100.0), ("bicycle_signal_axis", 30.0)] {
+        for sigma in [1e-7, 1e-6] {
+            let (rate, spiking) = paired_runs("sdp", network, sigma, 3.0, 6.0);
+            for l in &spiking.layers {
+                eprintln!(
+                    "{network} σ {sigma:e}: {} n = {}: {:.1} Hz",
+                    l.layer, l.neurons, l.rate_hz
+                );
+                assert!(
+                    l.rate_hz <= bound_hz,
+                    "{network} σ {sigma:e}: {} at {:.1} Hz",
+                    l.layer,
+                    l.rate_hz
+                );
+            }
+            let ratio = spiking.rmsd_deg() / rate.rmsd_deg();
+            let (a, b) = (rate.traces.state_column(1), spiking.traces.state_column(1));
+            assert_eq!(a.len(), b.len());
+            let diff = rms_difference(&a, &b).to_degrees();
             eprintln!(
-                "σ {sigma:e}: {} n = {}: {:.1} Hz",
-                l.layer, l.neurons, l.rate_hz
+                "{network} σ {sigma:e}: ratio {ratio:.3}, lean difference {diff:.4}° (rate RMSD {:.4}°)",
+                rate.rmsd_deg()
             );
             assert!(
-                l.rate_hz <= 100.0,
-                "σ {sigma:e}: {} at {:.1} Hz",
-                l.layer,
-                l.rate_hz
+                ratio <= 1.25,
+                "{network} σ {sigma:e}: spiking/rate RMSD {ratio:.3}"
+            );
+            assert!(
+                diff <= 0.1 * rate.rmsd_deg(),
+                "{network} σ {sigma:e}: lean difference {diff:.4}°"
             );
         }
-        let ratio = spiking.rmsd_deg() / rate.rmsd_deg();
-        let (a, b) = (rate.traces.state_column(1), spiking.traces.state_column(1));
-        assert_eq!(a.len(), b.len());
-        let diff = rms_difference(&a, &b).to_degrees();
-        eprintln!(
-            "σ {sigma:e}: ratio {ratio:.3}, lean difference {diff:.4}° (rate RMSD {:.4}°)",
-            rate.rmsd_deg()
-        );
-        assert!(ratio <= 1.25, "σ {sigma:e}: spiking/rate RMSD {ratio:.3}");
-        assert!(
-            diff <= 0.1 * rate.rmsd_deg(),
-            "σ {sigma:e}: lean difference {diff:.4}°"
-        );
     }
 }
 

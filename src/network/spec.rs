@@ -78,6 +78,10 @@ pub const SHIPPED_NETWORKS: &[(&str, &str)] = &[
         include_str!("../../networks/bicycle_signal.toml"),
     ),
     (
+        "bicycle_signal_axis",
+        include_str!("../../networks/bicycle_signal_axis.toml"),
+    ),
+    (
         "bicycle_signal_bdp",
         include_str!("../../networks/bicycle_signal_bdp.toml"),
     ),
