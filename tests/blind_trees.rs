@@ -2,32 +2,13 @@
 //! (`network::event`, "Blind trees"), and the axis neurons of the recurrent layer
 //! (`recurrent.axis_neurons`) are what makes the recurrent layer such neurons.
 
-use nalgebra::DVector;
+mod spiking_support;
+
+use spiking_support::drive;
 use spindle::network::compile::{CompiledController, LAYER_MOTOR, LAYER_RECURRENT};
 use spindle::network::event::{EventOptions, EventSim, EventStats};
 use spindle::network::spec::NetworkSpec;
-use spindle::record::spikes::SpikeRecorder;
 use spindle::Problem;
-
-/// Spikes and cost of `net` over `periods` control periods of 10 ms, the sensed signal
-/// swinging ±1.5 of its spread at 2 Hz (both afferent signs fire) and the efference at ū.
-fn drive(
-    net: &CompiledController,
-    periods: usize,
-    opts: EventOptions,
-) -> (SpikeRecorder, EventStats, usize) {
-    let mut sim = EventSim::new(net.network.clone(), net.z0.clone(), opts).unwrap();
-    let mut rec = SpikeRecorder::new();
-    let (y0, sy) = (net.norm.y0[0], net.norm.y_scale[0]);
-    for k in 0..periods {
-        let t = k as f64 * 0.01;
-        let y = [y0 + 1.5 * sy * (2.0 * std::f64::consts::PI * 2.0 * t).sin()];
-        let b: DVector<f64> = net.input(&net.norm.u_bar, &y, sim.z()).unwrap();
-        sim.set_input(b).unwrap();
-        sim.advance((k + 1) as f64 * 0.01, Some(&mut rec)).unwrap();
-    }
-    (rec, sim.stats(), sim.blind_neurons())
-}
 
 fn bdp_signal() -> CompiledController {
     let problem = Problem::new("bdp").unwrap().sigma(1e-8).build().unwrap();

@@ -1,32 +1,13 @@
 //! The afferent pools scheduled in closed form (`network::event`, "Feedforward pools") give
 //! the spikes the search gives, for less work.
 
-use nalgebra::DVector;
-use spindle::network::compile::CompiledController;
-use spindle::network::event::{EventOptions, EventSim, EventStats};
-use spindle::network::spec::NetworkSpec;
-use spindle::record::spikes::SpikeRecorder;
-use spindle::Problem;
+mod spiking_support;
 
-/// Spikes and cost of `net` over `periods` control periods of 10 ms, the sensed signal
-/// swinging ±1.5 of its spread at 2 Hz (both afferent signs fire) and the efference at ū.
-fn drive(
-    net: &CompiledController,
-    periods: usize,
-    opts: EventOptions,
-) -> (SpikeRecorder, EventStats) {
-    let mut sim = EventSim::new(net.network.clone(), net.z0.clone(), opts).unwrap();
-    let mut rec = SpikeRecorder::new();
-    let (y0, sy) = (net.norm.y0[0], net.norm.y_scale[0]);
-    for k in 0..periods {
-        let t = k as f64 * 0.01;
-        let y = [y0 + 1.5 * sy * (2.0 * std::f64::consts::PI * 2.0 * t).sin()];
-        let b: DVector<f64> = net.input(&net.norm.u_bar, &y, sim.z()).unwrap();
-        sim.set_input(b).unwrap();
-        sim.advance((k + 1) as f64 * 0.01, Some(&mut rec)).unwrap();
-    }
-    (rec, sim.stats())
-}
+use spiking_support::drive;
+use spindle::network::compile::CompiledController;
+use spindle::network::event::{EventOptions, EventSim};
+use spindle::network::spec::NetworkSpec;
+use spindle::Problem;
 
 fn compiled(plant: &str, network: &str) -> CompiledController {
     let problem = Problem::new(plant).unwrap().sigma(1e-7).build().unwrap();
@@ -44,12 +25,12 @@ fn scheduled_pools_fire_the_searched_spikes() {
         ..EventOptions::default()
     };
     // The audit (a scan of every neuron at every instant) checks the schedule's run only.
-    let (on, on_stats) = drive(&net, 12, audit);
+    let (on, on_stats, _) = drive(&net, 12, audit);
     let searched = EventOptions {
         schedule_pools: false,
         ..EventOptions::default()
     };
-    let (off, off_stats) = drive(&net, 12, searched);
+    let (off, off_stats, _) = drive(&net, 12, searched);
     let same = on
         .times_s()
         .iter()

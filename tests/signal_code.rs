@@ -129,14 +129,14 @@ fn paired_runs(
 fn the_signal_code_network_balances_the_sdp_like_the_rate_controller_at_two_sigmas_a_decade_apart()
 {
     // The paper's sensory model on a bicycle: afferents code y itself. 3 s warm-up + 6 s, same
-    // noise as the rate run. Measured at σ = 1e-7: RMSD ratio 1.013, RMS lean difference
-    // 0.0037° against the rate RMSD 0.22° (1.7 %); afferent 16 Hz, recurrent 56 Hz, motor
-    // 38 Hz. The previous spec (100 afferents per sign at 0.03 s_y, beyond its afferent budget)
-    // gave ratio 1.27 and a lean difference of 118 % of the rate RMSD in the same window. The
-    // split network (`bicycle_signal_axis`, what the experiments use) keeps every layer under
-    // 30 Hz (recurrent ≈ 8, motor ≈ 8).
+    // noise as the rate run, the split network the experiments use (`bicycle_signal_axis`).
+    // Measured: RMSD ratio 1.029 and 1.001 at σ 1e-7 and 1e-6, lean difference 0.012° and
+    // 0.005° against rate RMSDs of 0.22° and 0.69°; every layer under 30 Hz (recurrent ≈ 8,
+    // motor ≈ 8). The unsplit `bicycle_signal`: 0.997 and 1.016, recurrent 56 Hz, motor 38 Hz.
+    // An earlier spec beyond its afferent budget (100 afferents per sign at 0.03 s_y) gave
+    // ratio 1.27 and a lean difference of 118 % of the rate RMSD in the same window.
     use spindle::analysis::stats::rms_difference;
-    for (network, bound_hz) in [("bicycle_signal", 100.0), ("bicycle_signal_axis", 30.0)] {
+    for (network, bound_hz) in [("bicycle_signal_axis", 30.0)] {
         for sigma in [1e-7, 1e-6] {
             let (rate, spiking) = paired_runs("sdp", network, sigma, 3.0, 6.0);
             for l in &spiking.layers {

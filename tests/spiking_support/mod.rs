@@ -1,4 +1,5 @@
-//! Shared setup of the spiking tests: the paper's CIP design at a given σ.
+//! Shared setup of the spiking tests: the paper's CIP design at a given σ, and an open-loop
+//! drive of a compiled controller's engine.
 #![allow(dead_code)]
 
 use nalgebra::DVector;
@@ -61,4 +62,30 @@ pub fn shipped_design(file: &str, sigma: f64) -> LqgDesign {
     let mut cfg = ExperimentConfig::parse(text, file).unwrap();
     cfg.plant.file = None;
     Setup::new(&cfg).unwrap().design(&cfg, sigma).unwrap()
+}
+
+/// Spikes and cost of `net`'s event engine over `periods` control periods of 10 ms, the sensed
+/// signal swinging ±1.5 of its spread at 2 Hz (both afferent signs fire), the efference at ū.
+/// Also returns how many neurons the engine put in blind trees.
+pub fn drive(
+    net: &spindle::network::compile::CompiledController,
+    periods: usize,
+    opts: spindle::network::event::EventOptions,
+) -> (
+    spindle::record::spikes::SpikeRecorder,
+    spindle::network::event::EventStats,
+    usize,
+) {
+    use spindle::network::event::EventSim;
+    let mut sim = EventSim::new(net.network.clone(), net.z0.clone(), opts).unwrap();
+    let mut rec = spindle::record::spikes::SpikeRecorder::new();
+    let (y0, sy) = (net.norm.y0[0], net.norm.y_scale[0]);
+    for k in 0..periods {
+        let t = k as f64 * 0.01;
+        let y = [y0 + 1.5 * sy * (2.0 * std::f64::consts::PI * 2.0 * t).sin()];
+        let b: DVector<f64> = net.input(&net.norm.u_bar, &y, sim.z()).unwrap();
+        sim.set_input(b).unwrap();
+        sim.advance((k + 1) as f64 * 0.01, Some(&mut rec)).unwrap();
+    }
+    (rec, sim.stats(), sim.blind_neurons())
 }
