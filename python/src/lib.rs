@@ -282,7 +282,7 @@ fn compile_network<'py>(
                 None => built.default_network()?,
             };
             if let Some(n) = neurons {
-                spec.recurrent.neurons = n;
+                spec.set_recurrent_neurons(n);
             }
             Ok((built.compile(&spec)?, built.design().clone()))
         })

@@ -231,6 +231,9 @@ def test_ctrl_c_stops_a_run_cleanly(root, tmp_path):
     script = f"""
 import os, signal, threading, time, tomllib
 import spindle
+# Python leaves SIGINT ignored if it started ignored (a job launched in the background by a
+# non-interactive shell): the test is of spindle's handling, so it sets Python's own.
+signal.signal(signal.SIGINT, signal.default_int_handler)
 cfg = tomllib.loads(open({str(config)!r}).read())
 cfg["sigmas"] = [1e-3 * 1.05 ** k for k in range(50)]  # 100 points: minutes on one thread
 cfg["output"]["no_figures"] = True
