@@ -4,7 +4,7 @@
 
 mod spiking_support;
 
-use spiking_support::drive;
+use spiking_support::{common_prefix, drive};
 use spindle::network::compile::{CompiledController, LAYER_MOTOR, LAYER_RECURRENT};
 use spindle::network::event::{EventOptions, EventSim, EventStats};
 use spindle::network::spec::NetworkSpec;
@@ -61,13 +61,7 @@ fn kept_proofs_fire_the_spikes_of_a_full_search() {
     };
     let (off, off_stats, none) = drive(&net, 6, full);
     assert!(blind > 0 && none == 0);
-    let same = on
-        .times_s()
-        .iter()
-        .zip(on.neurons())
-        .zip(off.times_s().iter().zip(off.neurons()))
-        .take_while(|((ta, na), (tb, nb))| na == nb && (*ta - *tb).abs() <= 1e-11)
-        .count();
+    let same = common_prefix(&on, &off, 1e-11);
     let per_spike = |s: &EventStats| s.tree_nodes as f64 / s.spikes as f64;
     eprintln!(
         "kept: {} spikes, {:.1} tree nodes per spike; full: {} spikes, {:.1}; {same} the same",

@@ -3,7 +3,7 @@
 
 mod spiking_support;
 
-use spiking_support::drive;
+use spiking_support::{common_prefix, drive};
 use spindle::network::compile::CompiledController;
 use spindle::network::event::{EventOptions, EventSim};
 use spindle::network::spec::NetworkSpec;
@@ -31,13 +31,7 @@ fn scheduled_pools_fire_the_searched_spikes() {
         ..EventOptions::default()
     };
     let (off, off_stats, _) = drive(&net, 12, searched);
-    let same = on
-        .times_s()
-        .iter()
-        .zip(on.neurons())
-        .zip(off.times_s().iter().zip(off.neurons()))
-        .take_while(|((ta, na), (tb, nb))| na == nb && (*ta - *tb).abs() <= 1e-11)
-        .count();
+    let same = common_prefix(&on, &off, 1e-11);
     eprintln!(
         "scheduled {} spikes, {} substeps; searched {} spikes, {} substeps; {same} the same",
         on.total(),

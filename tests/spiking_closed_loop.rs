@@ -6,7 +6,6 @@ use spindle::analysis::stats;
 use spindle::network::compile::compile_controller;
 use spindle::network::controller::{Silencing, SpikingController, SpikingOptions};
 use spindle::network::spec::{NetworkSpec, SimMode};
-use spindle::record::spikes::SpikeRecorder;
 use spindle::record::TraceRecorder;
 use spindle::sim::closed_loop::{run_closed_loop, LoopOutcome, NoiseSource};
 
@@ -75,16 +74,6 @@ fn silencing_half_the_recurrent_layer_mid_run_keeps_the_cip_upright() {
     assert!(rec.silent_fraction >= 0.5, "{rec:?}");
 }
 
-/// Length of the common prefix of two spike sequences: same neuron, times within `tol_s`.
-fn common_prefix(a: &SpikeRecorder, b: &SpikeRecorder, tol_s: f64) -> usize {
-    a.times_s()
-        .iter()
-        .zip(a.neurons())
-        .zip(b.times_s().iter().zip(b.neurons()))
-        .take_while(|((ta, na), (tb, nb))| na == nb && (*ta - *tb).abs() <= tol_s)
-        .count()
-}
-
 #[test]
 fn clocked_closed_loop_approaches_the_event_driven_one_as_its_step_shrinks() {
     // Short horizon from the operating point. Spike trains agree spike for spike, the clocked
@@ -109,7 +98,11 @@ fn clocked_closed_loop_approaches_the_event_driven_one_as_its_step_shrinks() {
         let (cl_ctl, cl, out) = run(&c, &s, window, 9);
         assert!(!out.fell);
         diffs.push(stats::rms_difference(&theta_hat(&cl), &theta_hat(&ev)));
-        prefixes.push(common_prefix(ev_ctl.raster(), cl_ctl.raster(), 1e-4));
+        prefixes.push(spiking_support::common_prefix(
+            ev_ctl.raster(),
+            cl_ctl.raster(),
+            1e-4,
+        ));
     }
     eprintln!(
         "clocked vs event, dt {dts:?}: θ̂ RMS difference {diffs:?} rad, common spike prefix \

@@ -89,3 +89,17 @@ pub fn drive(
     }
     (rec, sim.stats(), sim.blind_neurons())
 }
+
+/// Length of the common prefix of two spike sequences: same neuron, times within `tol_s`.
+pub fn common_prefix(
+    a: &spindle::record::spikes::SpikeRecorder,
+    b: &spindle::record::spikes::SpikeRecorder,
+    tol_s: f64,
+) -> usize {
+    a.times_s()
+        .iter()
+        .zip(a.neurons())
+        .zip(b.times_s().iter().zip(b.neurons()))
+        .take_while(|((ta, na), (tb, nb))| na == nb && (*ta - *tb).abs() <= tol_s)
+        .count()
+}

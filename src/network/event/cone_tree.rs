@@ -139,10 +139,20 @@ struct Projected {
 
 /// A blind tree's last root query, kept while it holds: until `until` (absolute) no neuron
 /// of the tree can reach threshold except those in `roots` (neuron, absolute own root).
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 struct Proof {
     until: f64,
     roots: Vec<(u32, f64)>,
+}
+
+impl Default for Proof {
+    /// No proof: it stands at no time.
+    fn default() -> Self {
+        Proof {
+            until: f64::NEG_INFINITY,
+            roots: Vec::new(),
+        }
+    }
 }
 
 /// One tree per population (two where some of its neurons are blind to the pools), and
@@ -360,13 +370,7 @@ impl Forest {
             trees.push(t);
         }
         Forest {
-            proofs: vec![
-                Proof {
-                    until: f64::NEG_INFINITY,
-                    roots: Vec::new(),
-                };
-                trees.len()
-            ],
+            proofs: vec![Proof::default(); trees.len()],
             trees,
             place,
             stack: Vec::new(),
@@ -670,9 +674,8 @@ impl Forest {
                 out.extend(proof.roots.iter().map(|&(id, r)| (id, (r - now).max(0.0))));
                 continue;
             }
-            // Under the running length, as for any tree: a kept proof is then shorter, but a
-            // blind tree's own full horizon cost the CIP closed loop 1 % more instructions.
-            let h_in = h;
+            // A blind tree is queried under the running length too: its kept proof is then
+            // shorter, but its own full horizon cost the CIP closed loop 1 % more instructions.
             near.fill(tree, z_read, norms.0);
             far.fill(tree, v_read, norms.1);
             let cx = RootCtx {
@@ -687,12 +690,12 @@ impl Forest {
             // the bicycles' 6-D estimate), so the per-node and per-leaf arithmetic has no
             // dispatch on the dimension.
             let h_tree = match tree.dp {
-                1 => tree.roots_in::<1>(&cx, scratch, h_in, stats, &mut exact),
-                2 => tree.roots_in::<2>(&cx, scratch, h_in, stats, &mut exact),
-                3 => tree.roots_in::<3>(&cx, scratch, h_in, stats, &mut exact),
-                4 => tree.roots_in::<4>(&cx, scratch, h_in, stats, &mut exact),
-                6 => tree.roots_in::<6>(&cx, scratch, h_in, stats, &mut exact),
-                _ => tree.roots_in::<0>(&cx, scratch, h_in, stats, &mut exact),
+                1 => tree.roots_in::<1>(&cx, scratch, h, stats, &mut exact),
+                2 => tree.roots_in::<2>(&cx, scratch, h, stats, &mut exact),
+                3 => tree.roots_in::<3>(&cx, scratch, h, stats, &mut exact),
+                4 => tree.roots_in::<4>(&cx, scratch, h, stats, &mut exact),
+                6 => tree.roots_in::<6>(&cx, scratch, h, stats, &mut exact),
+                _ => tree.roots_in::<0>(&cx, scratch, h, stats, &mut exact),
             };
             h = h.min(h_tree);
             let kept = scratch
@@ -867,7 +870,8 @@ pub(super) struct MaxQuery {
     pub(super) floor: f64,
     pub(super) by_excess: bool,
     /// Skip the blind trees whose proof stands at `t_rho` (but for the neurons it leaves
-    /// open): valid at a spike instant of pools only.
+    /// open): valid whenever the state is the one the proofs followed, as at any instant
+    /// (whatever else moved it dropped them).
     pub(super) proofs: bool,
 }
 
