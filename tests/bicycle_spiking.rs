@@ -5,6 +5,12 @@ use spindle::config::ExperimentConfig;
 use spindle::experiments::balance;
 
 fn config(kind: &str) -> ExperimentConfig {
+    config_with(kind, "bicycle", 4.0)
+}
+
+/// The short Fig. 4 config of `kind` with `network` for the spiking half and windows of
+/// `duration_s` after 1 s.
+fn config_with(kind: &str, network: &str, duration_s: f64) -> ExperimentConfig {
     let text = format!(
         r#"
 version = 1
@@ -21,7 +27,7 @@ sensing = [[0.0, -1.0, 1.0]]
 model = "nonlinear"
 saturate = true
 warmup_s = 1.0
-duration_s = 4.0
+duration_s = {duration_s}
 fall_threshold_rad = 0.5
 [sweep]
 sigma_min = 1e-9
@@ -32,7 +38,7 @@ seed = 240300951
 [output]
 no_figures = true
 [spiking]
-network = "bicycle"
+network = "{network}"
 sigma_stride = 2
 "#
     );
@@ -41,8 +47,12 @@ sigma_stride = 2
 
 #[test]
 fn spiking_rmsd_falls_with_sigma_on_both_bicycles_beside_the_rate_controller() {
-    for kind in ["bdp", "sdp"] {
-        let report = balance::run(&config(kind), None, &|| {}).unwrap();
+    // The networks fig4_bdp.toml and fig4_sdp.toml run: the paper's sensory model.
+    for (kind, network) in [
+        ("bdp", "bicycle_signal_bdp_axis"),
+        ("sdp", "bicycle_signal_axis"),
+    ] {
+        let report = balance::run(&config_with(kind, network, 8.0), None, &|| {}).unwrap();
         let sp = report.spiking.as_ref().expect("spiking half");
         let sig: Vec<f64> = sp.rows.iter().map(|r| r.sigma).collect();
         assert_eq!(
@@ -67,6 +77,10 @@ fn spiking_rmsd_falls_with_sigma_on_both_bicycles_beside_the_rate_controller() {
                 .unwrap()
                 .rmsd_deg_mean
         };
+        eprintln!(
+            "{kind}: spiking RMSD {spk:?}, rate {:?}",
+            [rate(1e-9), rate(1e-7)]
+        );
         // A linear loop's RMSD scales with √σ: 100× σ gives 10× RMSD for the rate
         // controller; the spiking one must fall at least 3× as well.
         assert!(
@@ -74,12 +88,13 @@ fn spiking_rmsd_falls_with_sigma_on_both_bicycles_beside_the_rate_controller() {
             "{kind}: spiking RMSD {spk:?} does not fall with σ"
         );
         assert!(rate(1e-7) > 3.0 * rate(1e-9));
-        // Same noise, a network compiled from the same design: within a factor. One 4 s
-        // window each, so the bound is wide: two exact engines (or one at two time_tol_s)
-        // differ by a log-sd of ≈ 0.45 per window, and this seed's windows run high
-        // (measured: BDP 1.6 and 1.5, SDP 3.6 and 2.4 before the third engine round; the
-        // SDP's rate RMSD at 1e-9 is unusually small). The pooled check is in
-        // tests/bicycle_comparison.rs.
+        // Same noise, a network compiled from the same design: within a factor. One 8 s
+        // window each, so the bound is wide: the BDP's spiking and rate trajectories part
+        // within seconds, and 8 s windows scatter 0.6–1.9× (bdp_signal_vs_rate.toml).
+        // Measured: BDP 1.26 and 1.29, SDP 1.00 and 0.99. The 1.25× checks over 40 s are in
+        // tests/signal_code.rs. (With the innovation network `bicycle` and 4 s windows,
+        // this seed's BDP ratio at 1e-7 went from 1.5 to 0.29 when the eighth engine round
+        // moved its spikes within tolerance.)
         for (s, v) in sig.iter().zip(&spk) {
             let ratio = v / rate(*s);
             eprintln!("{kind} σ = {s}: spiking/rate RMSD {ratio:.2}");

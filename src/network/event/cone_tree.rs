@@ -17,8 +17,7 @@ use std::cell::Cell;
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 
-use nalgebra::DMatrix;
-
+use super::spans::{project, Spans};
 use super::{quadratic_root, EventStats};
 use crate::network::latent::LatentNetwork;
 
@@ -171,65 +170,6 @@ pub(super) struct Forest {
     scratch: RootScratch,
 }
 
-/// Orthonormal basis of the span of the unit directions `ids` (rows of `unit`, d each), as
-/// (d_p, Pᵀ row-major, largest ‖(I − PPᵀ)u_i‖); `None` for P when the span is all of R^d or
-/// the directions do not sit in a smaller span to within 1e-9.
-fn population_span(unit: &[f64], ids: &[u32], d: usize) -> (usize, Option<Vec<f64>>, f64) {
-    let mut gram = DMatrix::<f64>::zeros(d, d);
-    for &i in ids {
-        let u = &unit[i as usize * d..(i as usize + 1) * d];
-        for r in 0..d {
-            for c in 0..d {
-                gram[(r, c)] += u[r] * u[c];
-            }
-        }
-    }
-    let eig = gram.symmetric_eigen();
-    let max = eig.eigenvalues.amax();
-    let keep: Vec<usize> = (0..d)
-        .filter(|&k| eig.eigenvalues[k] > 1e-12 * max)
-        .collect();
-    if keep.is_empty() || keep.len() == d {
-        return (d, None, 0.0);
-    }
-    let dp = keep.len();
-    let mut p = vec![0.0; d * dp];
-    for r in 0..d {
-        for (j, &k) in keep.iter().enumerate() {
-            p[j * d + r] = eig.eigenvectors[(r, k)];
-        }
-    }
-    let mut worst: f64 = 0.0;
-    let mut c = vec![0.0; dp];
-    for &i in ids {
-        let u = &unit[i as usize * d..(i as usize + 1) * d];
-        project(&p, dp, u, &mut c);
-        let mut res2 = 0.0;
-        for r in 0..d {
-            let back: f64 = (0..dp).map(|j| p[j * d + r] * c[j]).sum();
-            res2 += (u[r] - back) * (u[r] - back);
-        }
-        worst = worst.max(res2.sqrt());
-    }
-    if worst > 1e-9 {
-        return (d, None, 0.0);
-    }
-    (dp, Some(p), worst)
-}
-
-/// out = Pᵀv, with Pᵀ given row-major (d_p rows of len(v)).
-#[inline]
-fn project(pt: &[f64], dp: usize, v: &[f64], out: &mut [f64]) {
-    let d = v.len();
-    for (j, o) in out[..dp].iter_mut().enumerate() {
-        let mut acc = 0.0;
-        for (a, b) in pt[j * d..(j + 1) * d].iter().zip(v) {
-            acc += a * b;
-        }
-        *o = acc;
-    }
-}
-
 impl Projected {
     fn fill(&mut self, tree: &ReadoutTree, z_read: &[f64], full: f64) {
         let dp = tree.dp;
@@ -257,61 +197,27 @@ impl Forest {
     /// starts). Blind neurons of a population get a tree of their own, whose root query
     /// holds across pool spikes: it is kept until a spike of anyone else, an eligibility
     /// change in it, or [`Self::drop_proofs`].
-    pub(super) fn build(net: &LatentNetwork, blind: &[bool]) -> Self {
+    pub(super) fn build(net: &LatentNetwork, spans: &Spans) -> Self {
         let d = net.readout_rank();
         let n = net.neurons();
-        let ap = net.readout_proj();
-        let mut unit = vec![0.0; n * d];
-        let mut th = vec![0.0; n];
-        for i in 0..n {
-            let nr = net.readout_norms()[i];
-            for k in 0..d {
-                unit[i * d + k] = ap[(k, i)] / nr;
-            }
-            th[i] = net.thresholds()[i] / nr;
-        }
+        let unit = spans.unit();
+        let th: Vec<f64> = (0..n)
+            .map(|i| net.thresholds()[i] / net.readout_norms()[i])
+            .collect();
         let mut place = vec![(0, 0); n];
         let mut trees = Vec::new();
-        let groups = net
-            .populations()
-            .iter()
-            .enumerate()
-            .flat_map(|(p, pop)| [true, false].map(|b| (p, pop, b)));
-        for (p, pop, is_blind) in groups {
-            let mut ids: Vec<u32> = (0..n as u32)
-                .filter(|&i| {
-                    net.population_of()[i as usize] as usize == p && blind[i as usize] == is_blind
-                })
-                .collect();
-            if ids.is_empty() {
-                continue;
-            }
-            let (dp, proj, resid) = population_span(&unit, &ids, d);
-            // Directions as the cones see them: projected and renormalised. A direction's
-            // projection has norm ≥ 1 − resid, which the allowance absorbs.
-            let mut cone_dirs = vec![0.0; n * dp];
-            let mut shortest: f64 = 1.0;
-            for &i in &ids {
-                let i = i as usize;
-                let u = &unit[i * d..(i + 1) * d];
-                let c = &mut cone_dirs[i * dp..(i + 1) * dp];
-                match &proj {
-                    None => c.copy_from_slice(u),
-                    Some(pm) => project(pm, dp, u, c),
-                }
-                let cn = c.iter().map(|v| v * v).sum::<f64>().sqrt();
-                shortest = shortest.min(cn);
-                if cn > 0.0 {
-                    c.iter_mut().for_each(|v| *v /= cn);
-                }
-            }
+        for (g, group) in spans.groups.iter().enumerate() {
+            let (p, dp) = (group.population, group.dp);
+            let pop = &net.populations()[p];
+            let mut ids = group.ids.clone();
+            let cone_dirs = spans.cone_dirs(g);
             let mut t = ReadoutTree {
                 population: p,
-                blind: is_blind,
+                blind: group.blind,
                 d,
                 dp,
-                proj,
-                tol: 1e-12 + 2.0 * (resid + (1.0 - shortest).max(0.0)),
+                proj: group.proj.clone(),
+                tol: group.tol,
                 lambda: pop.lambda_rho_per_s,
                 trace_reach: (1.0 - 1e-9) / pop.lambda_rho_per_s,
                 t_base: 0.0,
@@ -631,7 +537,9 @@ fn order_bits(r: f64) -> u64 {
 #[derive(Debug, Clone, Copy)]
 pub(super) struct RootQuery<'a> {
     pub(super) horizon: f64,
-    pub(super) curv: f64,
+    /// The curvature bound C over `horizon` of each tree (tree k is span group k,
+    /// [`super::spans`]).
+    pub(super) curvs: &'a [f64],
     pub(super) slack: f64,
     pub(super) t_rho: f64,
     pub(super) limits: &'a [usize],
@@ -652,7 +560,7 @@ impl Forest {
         q: RootQuery,
         out: &mut Vec<(u32, f64)>,
         stats: &mut EventStats,
-        mut exact: impl FnMut(usize) -> Option<f64>,
+        mut exact: impl FnMut(usize, f64) -> Option<f64>,
     ) -> f64 {
         let norm = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
         let norms = (norm(z_read), norm(v_read));
@@ -666,7 +574,7 @@ impl Forest {
             ..
         } = self;
         let now = q.t_rho;
-        for (tree, proof) in trees.iter().zip(proofs.iter_mut()) {
+        for (k, (tree, proof)) in trees.iter().zip(proofs.iter_mut()).enumerate() {
             let keep = q.proofs && tree.blind;
             if keep && proof.until > now {
                 // Nothing that happened since moved these voltages: the proof stands.
@@ -675,7 +583,8 @@ impl Forest {
                 continue;
             }
             // A blind tree is queried under the running length too: its kept proof is then
-            // shorter, but its own full horizon cost the CIP closed loop 1 % more instructions.
+            // shorter, but a longer span of its own (to the end of the call, past the pools'
+            // spikes) loosened its curvature and cost the BDP 1.4× the substeps.
             near.fill(tree, z_read, norms.0);
             far.fill(tree, v_read, norms.1);
             let cx = RootCtx {
@@ -684,6 +593,7 @@ impl Forest {
                 norms,
                 decay: tree.decay(q.t_rho),
                 q: &q,
+                curv: q.curvs[k],
                 keep: q.limits[tree.population] + 1,
             };
             // Spans of small dimension compiled apart (planar recurrent layers, pool axes,
@@ -720,6 +630,8 @@ struct RootCtx<'a> {
     norms: (f64, f64),
     decay: f64,
     q: &'a RootQuery<'a>,
+    /// This tree's curvature bound.
+    curv: f64,
     /// Roots kept: the population's limit + 1.
     keep: usize,
 }
@@ -748,7 +660,7 @@ impl ReadoutTree {
         sc: &mut RootScratch,
         h: f64,
         stats: &mut EventStats,
-        exact: &mut impl FnMut(usize) -> Option<f64>,
+        exact: &mut impl FnMut(usize, f64) -> Option<f64>,
     ) -> f64 {
         let RootScratch {
             kept,
@@ -822,7 +734,7 @@ impl ReadoutTree {
                 }
                 stats.voltage_evals += 1;
                 let id = self.ids[pos];
-                if let Some(r) = exact(id as usize) {
+                if let Some(r) = exact(id as usize, cx.curv) {
                     if r < c {
                         kept.push((order_bits(r), id));
                         if kept.len() > keep {
@@ -1173,7 +1085,7 @@ impl ReadoutTree {
             // nodes.
             let s =
                 self.cone_max::<DP>(k, far) + self.lambda * cx.decay * nd.trace_max * (1.0 + 1e-12);
-            return quadratic_root(m, s, q.curv) * (1.0 - 1e-9);
+            return quadratic_root(m, s, cx.curv) * (1.0 - 1e-9);
         }
         let g = |t: f64| {
             let (a, x) = (az + t * av, (xz + t * xv).abs());
@@ -1188,14 +1100,14 @@ impl ReadoutTree {
         let trace_slope = self.lambda * cx.decay * nd.trace_min * (1.0 + 1e-12);
         // Each chord's root in units of its T (m + ρ(ΔT + trace·T) + Cρ²T²/2): one division,
         // the root's own.
-        let r = t * quadratic_root(m, g(t) - g0 + trace_slope * t, q.curv * t * t);
+        let r = t * quadratic_root(m, g(t) - g0 + trace_slope * t, cx.curv * t * t);
         if r < t {
             // The chord over the whole cut is loose for a root well inside it: once more
             // over [0, T₂], T₂ just past that root. No root is below T₂ if this chord has
             // none before it.
             let t2 = CHORD_REACH * r;
             if t2 < t {
-                let r2 = t2 * quadratic_root(m, g(t2) - g0 + trace_slope * t2, q.curv * t2 * t2);
+                let r2 = t2 * quadratic_root(m, g(t2) - g0 + trace_slope * t2, cx.curv * t2 * t2);
                 return r.max(r2.min(t2)) * (1.0 - 1e-9);
             }
             r * (1.0 - 1e-9)
@@ -1239,7 +1151,7 @@ impl ReadoutTree {
         let m_allow = 1e-12 * cx.norms.0 + near.slack + q.slack;
         let s_allow = 1e-12 * cx.norms.1 + far.slack;
         let (theta, trace) = (&self.theta[lo..hi], &self.trace[lo..hi]);
-        let curv = q.curv;
+        let curv = cx.curv;
         if dp <= 2 {
             // Narrow spans: the tree opens few leaves, and most of their positions are near.
             for j in 0..len {

@@ -19,8 +19,12 @@
 //! −κρ_i(s+τ) ≤ −κρ_i(s+h), and κρ_i(s+τ) ≥ κρ_i(s)(1 − λτ) for a linear bound.
 //!
 //! **Step.** After the spikes of an instant, each eligible neuron's own second-order bound
-//! m_i + τ·slope_i + Cτ²/2 (traces linearised, C = ‖UᵀFw‖ + δ ≥ every C(ũ_i), for
-//! τ ≤ h₀ ≤ 1/‖F‖) has a first root r_i. The step h is the smallest of h₀, the end of the
+//! m_i + τ·slope_i + C_gτ²/2 (traces linearised, τ ≤ h₀ ≤ 1/‖F‖) has a first root r_i. C_g
+//! is one number per group of neurons (a population, blind or not) ≥ every member's C(ũ_i):
+//! ‖UᵀFw‖ + δ for a group over the whole readout, and for a group whose readouts lie in a
+//! smaller span P, ‖PᵀUᵀFw‖ + δ with ‖PᵀUᵀF‖ in place of ‖UᵀF‖ (`spans`). On the CIP and the
+//! bicycles the recurrent span drifts 6–20× less than the whole readout; that took the BDP's
+//! substeps per spike from 1.21 to 1.07. The step h is the smallest of h₀, the end of the
 //! call, the next refractory end and, per population, the (k + 1)-th smallest r_i
 //! (k = min(`max_list_candidates`, 1), larger for pools); the candidates are the neurons
 //! with r_i < h, and every other neuron is proven silent over [s, s+h] by its own bound. The tree finds these roots best first, so one query
@@ -97,11 +101,13 @@ mod cone_tree;
 mod flow;
 mod kernels;
 mod pools;
+mod spans;
 
 use cone_tree::{Collect, Forest, MaxQuery, RootQuery};
 use flow::Flow;
 use kernels::Mat;
 use pools::{feedforward_pools, Pool};
+use spans::Spans;
 
 use super::latent::{check_input, furthest_above_among, LatentNetwork, LatentState};
 use crate::error::{Result, SpindleError};
@@ -252,6 +258,10 @@ pub struct EventSim {
     pooled: Vec<(u32, u32)>,
     /// Neurons in blind trees (module docs, "Blind trees").
     blind_neurons: usize,
+    /// The neuron groups' readout spans, and each group's curvature bound over the
+    /// current substep.
+    spans: Spans,
+    curvs: Vec<f64>,
 }
 
 const NOT_POOLED: (u32, u32) = (u32::MAX, u32::MAX);
@@ -402,15 +412,20 @@ impl EventSim {
                 pooled[pool.neuron(pos)] = (k as u32, pos as u32);
             }
         }
-        let blind = if opts.keep_blind_proofs && opts.search == CandidateSearch::Tree {
+        // The scan groups as the tree does, so both bound each neuron by its group's span.
+        let blind = if opts.keep_blind_proofs {
             blind_to_pools(&net, &pools)
         } else {
             vec![false; net.neurons()]
         };
-        let blind_neurons = blind.iter().filter(|&&b| b).count();
+        let blind_neurons = match opts.search {
+            CandidateSearch::Tree => blind.iter().filter(|&&b| b).count(),
+            CandidateSearch::Scan => 0,
+        };
+        let spans = Spans::new(&net, &blind);
         let tree = match opts.search {
             CandidateSearch::Tree => {
-                let mut forest = Forest::build(&net, &blind);
+                let mut forest = Forest::build(&net, &spans);
                 forest.set_all_eligible(|i| searchable(&pooled, &net, &state, i, state.t_s));
                 Some(forest)
             }
@@ -437,6 +452,8 @@ impl EventSim {
             pools,
             pooled,
             blind_neurons,
+            curvs: vec![0.0; spans.groups.len()],
+            spans,
             net,
             state,
             flow,
@@ -802,6 +819,22 @@ impl EventSim {
     /// ‖UᵀF‖‖w‖) and of e^x − 1, whose cancellation costs less than 1e-15 (cheaper than expm1).
     fn curvature(&mut self, wn: f64, horizon: f64) -> f64 {
         Self::read(&self.basis_f, &self.w, &mut self.a_read);
+        self.drift(wn, horizon)
+    }
+
+    /// ‖w‖(e^{φh} − 1)(1 + 1e-9) for h = `horizon`, ‖w‖ = `wn`: δ/‖UᵀF‖ without the
+    /// rounding allowance.
+    fn spread(&self, wn: f64, horizon: f64) -> f64 {
+        wn * ((self.net.f_norm() * horizon).exp() - 1.0) * (1.0 + 1e-9)
+    }
+
+    /// The part of δ that covers rounding, ‖UᵀF‖‖w‖·1e-10(1 + 1e-9).
+    fn rounding(&self, wn: f64) -> f64 {
+        self.net.uf_norm() * wn * 1e-10 * (1.0 + 1e-9)
+    }
+
+    /// δ of the module docs over `horizon`, for ‖w‖ = `wn`.
+    fn drift(&self, wn: f64, horizon: f64) -> f64 {
         self.net.uf_norm() * wn * ((self.net.f_norm() * horizon).exp() - 1.0 + 1e-10) * (1.0 + 1e-9)
     }
 
@@ -848,14 +881,21 @@ impl EventSim {
         }
         let (wn, _) = self.velocity(None);
         let drift = self.curvature(wn, full);
-        // One curvature for all (≥ every neuron's): the tree's node bounds could not use
-        // each neuron's own part, and at 1e5 neurons their looser cut cost 45 % more.
+        // One curvature per group (≥ every member's), not per neuron: the tree's node bounds
+        // could not use each neuron's own part, and at 1e5 neurons their looser cut cost
+        // 45 % more.
         let curv = kernels::norm(self.a_read.as_slice()) + drift;
         let slack = 1e-12 * kernels::norm(self.z_read.as_slice());
 
         // Length and list in one query: the step ends where the (limit + 1)-th neuron's own
         // bound could first reach threshold, and lists those that could before.
-        let h_first = self.first_crossings(t, full, curv, slack);
+        let (spread, rounding) = (self.spread(wn, full), self.rounding(wn));
+        for g in 0..self.curvs.len() {
+            self.curvs[g] = self
+                .spans
+                .curvature(g, self.a_read.as_slice(), spread, rounding, curv);
+        }
+        let h_first = self.first_crossings(t, full, slack);
         let tau = if h_first >= full || h_first >= 64.0 * tol {
             self.many_candidates = false;
             h_first.min(full)
@@ -970,7 +1010,7 @@ impl EventSim {
     /// smallest of `full` and, per population, the (limit + 1)-th smallest root; `cand` gets
     /// every eligible neuron whose root is < h. Every other neuron is proven below threshold
     /// over [t, t + h] by its own bound. Scan and tree give the same h and the same set.
-    fn first_crossings(&mut self, t: f64, full: f64, curv: f64, slack: f64) -> f64 {
+    fn first_crossings(&mut self, t: f64, full: f64, slack: f64) -> f64 {
         self.cand.clear();
         self.roots.clear();
         let mut h = full;
@@ -978,7 +1018,7 @@ impl EventSim {
             let mut tree = self.tree.take().expect("checked");
             let q = RootQuery {
                 horizon: full,
-                curv,
+                curvs: &self.curvs,
                 slack,
                 t_rho: t,
                 limits: &self.root_limits,
@@ -992,7 +1032,7 @@ impl EventSim {
                 q,
                 &mut roots,
                 &mut stats,
-                |i| self.own_root(i, t, curv, slack),
+                |i, c| self.own_root(i, t, c, slack),
             );
             self.roots = roots;
             self.stats = stats;
@@ -1006,6 +1046,7 @@ impl EventSim {
                         continue;
                     }
                     self.stats.voltage_evals += 1;
+                    let curv = self.curvs[self.spans.group_of(i)];
                     if let Some(r) = self.own_root(i, t, curv, slack) {
                         if r < full {
                             self.pop_roots.push(r);
@@ -1204,6 +1245,7 @@ impl EventSim {
             };
             let rem = t_end - s;
             let drift = self.curvature(wn, rem);
+            let (spread, rounding) = (self.spread(wn, rem), self.rounding(wn));
             let slack = 1e-12 * kernels::norm(self.z_read.as_slice());
             let mut tau = f64::INFINITY;
             self.stats.voltage_evals += self.cand.len() as u64;
@@ -1212,10 +1254,12 @@ impl EventSim {
                 let reset = self.state.reset_term(&self.net, i, s);
                 let m =
                     (Self::margin_given_reset(&self.net, &self.z_read, i, reset) + slack).min(0.0);
+                // A neuron in a smaller span drifts only as that span's dynamics allow.
+                let own_drift = self.spans.drift(i, spread, rounding, drift);
                 tau = tau.min(quadratic_root(
                     m,
                     self.slope_given_reset(i, reset),
-                    self.own_curvature(i, drift),
+                    self.own_curvature(i, own_drift),
                 ));
             }
             if s + tau >= t_end {
