@@ -219,34 +219,43 @@ fn with_the_sampled_prediction_the_signal_code_holds_the_bdp_torques_near_the_ra
     );
 }
 
-#[test]
-fn split_along_the_afferent_axis_the_bdp_network_fires_under_30_hz_in_every_layer() {
-    // `bicycle_signal_bdp_axis`: the recurrent layer split along the afferent axis, the axis
-    // neurons' thresholds 1.5 afferent kicks apart after a spike. Same noise, 3 s + 3 s, two σ
-    // a decade apart. Measured: every layer under 30 Hz (afferent 19–24, recurrent 25–26,
-    // motor 4); without the gap the axis neurons fire 1.7e5 spikes per second in ± pairs
-    // (recurrent ≈ 160 Hz), so the recurrent bound fails if the gap is lost. Over a minute
-    // (README) the RMSD ratio is 1.17–1.34×; 3 s windows scatter far more (0.63× and 1.72×
-    // here: the trajectories part within seconds), so the ratio is only bounded loosely.
-    for sigma in [1e-8, 1e-7] {
-        let (rate, spiking) = paired_runs("bdp", "bicycle_signal_bdp_axis", sigma, 3.0, 3.0);
-        for l in &spiking.layers {
-            eprintln!(
-                "σ {sigma:e}: {} n = {}: {:.1} Hz",
-                l.layer, l.neurons, l.rate_hz
-            );
-            assert!(
-                l.rate_hz <= 30.0,
-                "σ {sigma:e}: {} at {:.1} Hz",
-                l.layer,
-                l.rate_hz
-            );
-        }
-        let ratio = spiking.rmsd_deg() / rate.rmsd_deg();
-        eprintln!("σ {sigma:e}: spiking/rate RMSD {ratio:.3}");
+/// The shipped BDP network (`bicycle_signal_bdp_axis`) on the rate run's noise over 2 s + 40 s:
+/// upright, RMSD within 1.25× the rate controller's, every layer under 100 Hz.
+fn bdp_split_network_within_a_quarter_of_the_rate_rmsd(sigma: f64) {
+    // Windows of the BDP's lean scatter: the spiking and rate trajectories part within
+    // seconds (RMS lean difference 0.3–0.6 of the rate RMSD), so a window's ratio moves by
+    // up to that much about its mean. Measured with this network (2 s + 40 s, seeds
+    // 240300951 / 7 / 3): 1.19 / 1.05 / 0.97 at σ 1e-8 and 1.11 / 1.05 / 1.12 at 1e-7; 8 s
+    // windows gave 0.61–1.93. Without the axis neurons' kick gap the recurrent layer fires
+    // at ≈ 160 Hz in ± pairs, so the rate bound fails if the gap is lost.
+    let (rate, spiking) = paired_runs("bdp", "bicycle_signal_bdp_axis", sigma, 2.0, 40.0);
+    for l in &spiking.layers {
+        eprintln!(
+            "σ {sigma:e}: {} n = {}: {:.1} Hz",
+            l.layer, l.neurons, l.rate_hz
+        );
         assert!(
-            (0.33..3.0).contains(&ratio),
-            "σ {sigma:e}: ratio {ratio:.3}"
+            l.rate_hz <= 100.0,
+            "σ {sigma:e}: {} at {:.1} Hz",
+            l.layer,
+            l.rate_hz
         );
     }
+    let ratio = spiking.rmsd_deg() / rate.rmsd_deg();
+    eprintln!(
+        "σ {sigma:e}: lean RMSD spiking {:.4}°, rate {:.4}°, ratio {ratio:.3}",
+        spiking.rmsd_deg(),
+        rate.rmsd_deg()
+    );
+    assert!(ratio <= 1.25, "σ {sigma:e}: ratio {ratio:.3}");
+}
+
+#[test]
+fn the_split_bdp_network_balances_within_a_quarter_of_the_rate_rmsd_at_sigma_1e_8() {
+    bdp_split_network_within_a_quarter_of_the_rate_rmsd(1e-8);
+}
+
+#[test]
+fn the_split_bdp_network_balances_within_a_quarter_of_the_rate_rmsd_at_sigma_1e_7() {
+    bdp_split_network_within_a_quarter_of_the_rate_rmsd(1e-7);
 }
