@@ -23,7 +23,7 @@
 //! is one number per group of neurons (a population, blind or not) ≥ every member's C(ũ_i):
 //! ‖UᵀFw‖ + δ for a group over the whole readout, and for a group whose readouts lie in a
 //! smaller span P, ‖PᵀUᵀFw‖ + δ with ‖PᵀUᵀF‖ in place of ‖UᵀF‖ (`spans`). On the CIP and the
-//! bicycles the recurrent span drifts 6–20× less than the whole readout; that took the BDP's
+//! bicycles the recurrent spans drift 5–22× less than the whole readout; that took the BDP's
 //! substeps per spike from 1.21 to 1.07. The step h is the smallest of h₀, the end of the
 //! call, the next refractory end and, per population, the (k + 1)-th smallest r_i
 //! (k = min(`max_list_candidates`, 1), larger for pools); the candidates are the neurons
