@@ -17,7 +17,7 @@ use std::cell::Cell;
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 
-use super::spans::{project, Spans};
+use super::spans::{project, unit_readouts, Spans};
 use super::{quadratic_root, EventStats};
 use crate::network::latent::LatentNetwork;
 
@@ -200,7 +200,7 @@ impl Forest {
     pub(super) fn build(net: &LatentNetwork, spans: &Spans) -> Self {
         let d = net.readout_rank();
         let n = net.neurons();
-        let unit = spans.unit();
+        let unit = unit_readouts(net);
         let th: Vec<f64> = (0..n)
             .map(|i| net.thresholds()[i] / net.readout_norms()[i])
             .collect();
@@ -210,7 +210,7 @@ impl Forest {
             let (p, dp) = (group.population, group.dp);
             let pop = &net.populations()[p];
             let mut ids = group.ids.clone();
-            let cone_dirs = spans.cone_dirs(g);
+            let cone_dirs = spans.cone_dirs(g, &unit);
             let mut t = ReadoutTree {
                 population: p,
                 blind: group.blind,

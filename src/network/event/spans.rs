@@ -41,10 +41,25 @@ pub(super) struct Spans {
     pub(super) groups: Vec<Group>,
     /// Group index of each neuron.
     group_of: Vec<u32>,
-    /// Unit readouts ũ_i, d per neuron.
-    unit: Vec<f64>,
-    d: usize,
     buf: Vec<f64>,
+}
+
+/// The unit readouts ũ_i in readout coordinates, d per neuron (kept only while building: at
+/// 1e5 neurons they are megabytes).
+pub(super) fn unit_readouts(net: &LatentNetwork) -> Vec<f64> {
+    let d = net.readout_rank();
+    let ap = net.readout_proj();
+    let mut unit = vec![0.0; net.neurons() * d];
+    if d == 0 {
+        return unit;
+    }
+    for (i, u) in unit.chunks_exact_mut(d).enumerate() {
+        let nr = net.readout_norms()[i];
+        for (k, v) in u.iter_mut().enumerate() {
+            *v = ap[(k, i)] / nr;
+        }
+    }
+    unit
 }
 
 impl Spans {
@@ -53,14 +68,7 @@ impl Spans {
     pub(super) fn new(net: &LatentNetwork, blind: &[bool]) -> Self {
         let d = net.readout_rank();
         let n = net.neurons();
-        let ap = net.readout_proj();
-        let mut unit = vec![0.0; n * d];
-        for i in 0..n {
-            let nr = net.readout_norms()[i];
-            for k in 0..d {
-                unit[i * d + k] = ap[(k, i)] / nr;
-            }
-        }
+        let unit = unit_readouts(net);
         let uf = net.basis().transpose() * net.f();
         let mut groups = Vec::new();
         let mut group_of = vec![0u32; n];
@@ -100,8 +108,6 @@ impl Spans {
         Spans {
             groups,
             group_of,
-            unit,
-            d,
             buf: Vec::new(),
         }
     }
@@ -110,15 +116,11 @@ impl Spans {
         self.group_of[i] as usize
     }
 
-    /// Unit readouts, d per neuron.
-    pub(super) fn unit(&self) -> &[f64] {
-        &self.unit
-    }
-
     /// The members' directions as the cones see them: projected and renormalised, d_p per
-    /// neuron at the neuron's index (n × d_p).
-    pub(super) fn cone_dirs(&self, g: usize) -> Vec<f64> {
-        cone_dirs(&self.groups[g], &self.unit, self.d, self.group_of.len()).0
+    /// neuron at the neuron's index (n × d_p), from the `unit` readouts (d per neuron).
+    pub(super) fn cone_dirs(&self, g: usize, unit: &[f64]) -> Vec<f64> {
+        let n = self.group_of.len();
+        cone_dirs(&self.groups[g], unit, unit.len() / n.max(1), n).0
     }
 
     /// Group g's curvature bound: `global` (the stepper's C) over the whole readout, else
