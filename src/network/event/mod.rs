@@ -817,25 +817,18 @@ impl EventSim {
     /// UᵀFw + that, so neuron i's scaled margin has curvature ≤ ũ_iᵀUᵀFw + δ (ũ_i unit).
     /// The 1e-10 covers the rounding of UᵀFw and of ũ_iᵀUᵀFw (their size can be far below
     /// ‖UᵀF‖‖w‖) and of e^x − 1, whose cancellation costs less than 1e-15 (cheaper than expm1).
-    fn curvature(&mut self, wn: f64, horizon: f64) -> f64 {
+    /// Also returns the spread ‖w‖(e^{φh} − 1)(1 + 1e-9), δ/‖UᵀF‖ without the rounding
+    /// allowance, from which the span groups take their own drift (`spans`).
+    fn curvature(&mut self, wn: f64, horizon: f64) -> (f64, f64) {
         Self::read(&self.basis_f, &self.w, &mut self.a_read);
-        self.drift(wn, horizon)
-    }
-
-    /// ‖w‖(e^{φh} − 1)(1 + 1e-9) for h = `horizon`, ‖w‖ = `wn`: δ/‖UᵀF‖ without the
-    /// rounding allowance.
-    fn spread(&self, wn: f64, horizon: f64) -> f64 {
-        wn * ((self.net.f_norm() * horizon).exp() - 1.0) * (1.0 + 1e-9)
+        let grown = (self.net.f_norm() * horizon).exp() - 1.0;
+        let drift = self.net.uf_norm() * wn * (grown + 1e-10) * (1.0 + 1e-9);
+        (drift, wn * grown * (1.0 + 1e-9))
     }
 
     /// The part of δ that covers rounding, ‖UᵀF‖‖w‖·1e-10(1 + 1e-9).
     fn rounding(&self, wn: f64) -> f64 {
         self.net.uf_norm() * wn * 1e-10 * (1.0 + 1e-9)
-    }
-
-    /// δ of the module docs over `horizon`, for ‖w‖ = `wn`.
-    fn drift(&self, wn: f64, horizon: f64) -> f64 {
-        self.net.uf_norm() * wn * ((self.net.f_norm() * horizon).exp() - 1.0 + 1e-10) * (1.0 + 1e-9)
     }
 
     /// w = F z + b for z = `z`, returns (‖w‖, ‖Uᵀw‖).
@@ -880,7 +873,7 @@ impl EventSim {
             self.update_z_read();
         }
         let (wn, _) = self.velocity(None);
-        let drift = self.curvature(wn, full);
+        let (drift, spread) = self.curvature(wn, full);
         // One curvature per group (≥ every member's), not per neuron: the tree's node bounds
         // could not use each neuron's own part, and at 1e5 neurons their looser cut cost
         // 45 % more.
@@ -889,7 +882,7 @@ impl EventSim {
 
         // Length and list in one query: the step ends where the (limit + 1)-th neuron's own
         // bound could first reach threshold, and lists those that could before.
-        let (spread, rounding) = (self.spread(wn, full), self.rounding(wn));
+        let rounding = self.rounding(wn);
         for g in 0..self.curvs.len() {
             self.curvs[g] = self
                 .spans
@@ -1244,8 +1237,8 @@ impl EventSim {
                 }
             };
             let rem = t_end - s;
-            let drift = self.curvature(wn, rem);
-            let (spread, rounding) = (self.spread(wn, rem), self.rounding(wn));
+            let (drift, spread) = self.curvature(wn, rem);
+            let rounding = self.rounding(wn);
             let slack = 1e-12 * kernels::norm(self.z_read.as_slice());
             let mut tau = f64::INFINITY;
             self.stats.voltage_evals += self.cand.len() as u64;
