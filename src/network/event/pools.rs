@@ -35,41 +35,65 @@ pub(super) struct Pool {
     thresholds: Vec<f64>,
     /// Bit p: member p may fire (not refractory, not silenced).
     eligible: Vec<u64>,
+    /// The first word of `eligible` with a bit set (its length if none): the lowest members
+    /// of a busy pool are the refractory ones, and a pool of 25 000 has 391 words.
+    first_word: usize,
     /// (release time, position) of refractory members, earliest first: one refractory period
     /// for all, so they end in the order they started.
     releases: VecDeque<(f64, u32)>,
+    /// The smallest threshold in `releases` and, after it, the smallest of those queued
+    /// later, recursively (a monotone queue): (queue number, threshold). Queue numbers count
+    /// from `popped`, the releases taken so far.
+    lowest_queued: VecDeque<(u64, f64)>,
+    popped: u64,
     refractory_s: f64,
 }
 
 impl Pool {
     /// The position of the lowest eligible threshold.
     fn lowest(&self) -> Option<usize> {
-        self.eligible
-            .iter()
-            .enumerate()
-            .find(|(_, &w)| w != 0)
-            .map(|(k, &w)| 64 * k + w.trailing_zeros() as usize)
+        let k = self.first_word;
+        let w = *self.eligible.get(k)?;
+        Some(64 * k + w.trailing_zeros() as usize)
     }
 
     fn set_bit(&mut self, pos: usize, on: bool) {
         let (k, bit) = (pos / 64, 1u64 << (pos % 64));
         if on {
             self.eligible[k] |= bit;
+            self.first_word = self.first_word.min(k);
         } else {
             self.eligible[k] &= !bit;
+            while self.eligible.get(self.first_word) == Some(&0) {
+                self.first_word += 1;
+            }
         }
     }
 
     /// Ends the refractory periods over by t (silenced members stay off).
     pub(super) fn release(&mut self, t: f64, state: &LatentState) {
-        while let Some(&(r, pos)) = self.releases.front() {
-            if r > t {
-                break;
-            }
-            self.releases.pop_front();
-            let silenced = state.silenced()[self.members[pos as usize] as usize];
-            self.set_bit(pos as usize, !silenced);
+        while let Some(pos) = self.pop_release(t) {
+            let silenced = state.silenced()[self.members[pos] as usize];
+            self.set_bit(pos, !silenced);
         }
+    }
+
+    /// The first queued release, if it is due by t.
+    fn pop_release(&mut self, t: f64) -> Option<usize> {
+        let &(r, pos) = self.releases.front()?;
+        if r > t {
+            return None;
+        }
+        self.releases.pop_front();
+        if self
+            .lowest_queued
+            .front()
+            .is_some_and(|&(k, _)| k == self.popped)
+        {
+            self.lowest_queued.pop_front();
+        }
+        self.popped += 1;
+        Some(pos as usize)
     }
 
     /// Time from now until V reaches `th` from V = `v0` with drive b_c = `drive`, ∞ if never
@@ -104,14 +128,57 @@ impl Pool {
         // A member released before `best` fires at its release if V has passed its
         // threshold by then; the queue is in time order, so stop at the first release
         // after `best`.
+        let reach = self.reach(v0, drive);
+        match self.lowest_queued.front() {
+            Some(&(_, th)) if th <= v0 || th < reach => {}
+            _ => return best,
+        }
         for &(r, pos) in &self.releases {
             if r >= best {
                 break;
             }
-            let cross = t + self.time_to(v0, drive, self.thresholds[pos as usize]) + late;
+            let th = self.thresholds[pos as usize];
+            if th > v0 && th >= reach {
+                // `time_to` is +∞ there: no logarithm.
+                continue;
+            }
+            let cross = t + self.time_to(v0, drive, th) + late;
             best = best.min(cross.max(r));
         }
         best
+    }
+
+    /// A level that no threshold above v0 and at or above it is ever reached from: `time_to`
+    /// is +∞ for such a threshold, to the bit (V∞ when V rises toward it, v0 when it does not
+    /// rise, +∞ when it rises without bound or a case is undecided). When nothing drives
+    /// the pool's channel, its refractory members would otherwise each cost a logarithm
+    /// at every substep.
+    fn reach(&self, v0: f64, drive: f64) -> f64 {
+        if self.leak == 0.0 {
+            return if self.weight * drive > 0.0 || drive.is_nan() {
+                f64::INFINITY
+            } else {
+                v0
+            };
+        }
+        let v_inf = -self.weight * drive / self.leak;
+        if v0 < v_inf {
+            if self.leak < 0.0 {
+                v_inf
+            } else {
+                v0
+            }
+        } else if v0 > v_inf {
+            if self.leak < 0.0 {
+                v0
+            } else {
+                f64::INFINITY
+            }
+        } else if v0 == v_inf {
+            v0
+        } else {
+            f64::INFINITY
+        }
     }
 
     /// The member to fire now, if the lowest eligible threshold is reached at `z`.
@@ -130,6 +197,24 @@ impl Pool {
         if self.refractory_s > 0.0 {
             self.set_bit(pos, false);
             self.releases.push_back((t + self.refractory_s, pos as u32));
+            let k = self.popped + self.releases.len() as u64 - 1;
+            self.queue_lowest(k, self.thresholds[pos]);
+        }
+    }
+
+    fn queue_lowest(&mut self, k: u64, th: f64) {
+        while self.lowest_queued.back().is_some_and(|&(_, b)| b >= th) {
+            self.lowest_queued.pop_back();
+        }
+        self.lowest_queued.push_back((k, th));
+    }
+
+    /// `lowest_queued` anew, after a release was queued out of order.
+    fn requeue_lowest(&mut self) {
+        self.lowest_queued.clear();
+        for k in 0..self.releases.len() {
+            let th = self.thresholds[self.releases[k].1 as usize];
+            self.queue_lowest(self.popped + k as u64, th);
         }
     }
 
@@ -149,6 +234,7 @@ impl Pool {
             let r = state.last_spike_s(neuron) + self.refractory_s;
             let at = self.releases.partition_point(|&(q, _)| q <= r);
             self.releases.insert(at, (r, pos as u32));
+            self.requeue_lowest();
         }
     }
 
@@ -199,7 +285,10 @@ pub(super) fn feedforward_pools(net: &LatentNetwork, state: &LatentState) -> Vec
             leak: f[(c, c)],
             thresholds: ids.iter().map(|&i| th[i as usize]).collect(),
             eligible: vec![0; ids.len().div_ceil(64)],
+            first_word: ids.len().div_ceil(64),
             releases: VecDeque::new(),
+            lowest_queued: VecDeque::new(),
+            popped: 0,
             refractory_s,
             members: ids,
         };
@@ -215,7 +304,110 @@ pub(super) fn feedforward_pools(net: &LatentNetwork, state: &LatentState) -> Vec
         }
         pending.sort_by(|x, y| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1)));
         pool.releases.extend(pending);
+        pool.requeue_lowest();
         pools.push(pool);
     }
     pools
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    fn pool(weight: f64, leak: f64, members: usize) -> Pool {
+        Pool {
+            coord: 0,
+            weight,
+            leak,
+            members: (0..members as u32).collect(),
+            thresholds: (0..members).map(|k| 0.1 * k as f64).collect(),
+            eligible: vec![0; members.div_ceil(64)],
+            first_word: members.div_ceil(64),
+            releases: VecDeque::new(),
+            lowest_queued: VecDeque::new(),
+            popped: 0,
+            refractory_s: 1e-3,
+        }
+    }
+
+    /// The filter may only skip thresholds whose crossing time is +∞: drawn over every
+    /// sign of leak, drive and distance, and at the edges (V∞ itself, v0 itself, no drive).
+    #[test]
+    fn reach_skips_only_thresholds_never_reached() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut skipped = 0;
+        for case in 0..200_000 {
+            let leak = [0.0, -300.0, 2.0, -1e-3][case % 4] * rng.gen_range(0.5..2.0);
+            let p = pool([1.0, -0.7][case / 4 % 2], leak, 1);
+            let v0: f64 = rng.gen_range(-2.0..2.0);
+            let drive = match case / 8 % 3 {
+                0 => 0.0,
+                _ => rng.gen_range(-700.0..700.0),
+            };
+            let reach = p.reach(v0, drive);
+            let v_inf = -p.weight * drive / p.leak;
+            let th = match case / 24 % 5 {
+                0 => v_inf,
+                1 => v0,
+                4 => v_inf - rng.gen_range(1e-12..1e-6),
+                2 => v0 + rng.gen_range(0.0..1e-9),
+                _ => rng.gen_range(-3.0..3.0),
+            };
+            if th > v0 && th >= reach {
+                skipped += 1;
+                let tau = p.time_to(v0, drive, th);
+                assert_eq!(
+                    tau,
+                    f64::INFINITY,
+                    "leak {leak}, v0 {v0}, drive {drive}, th {th}: skipped but reached"
+                );
+            }
+        }
+        assert!(skipped > 50_000, "the filter skipped only {skipped} cases");
+    }
+
+    fn bit(p: &Pool, pos: usize) -> bool {
+        p.eligible[pos / 64] >> (pos % 64) & 1 == 1
+    }
+
+    /// The lowest eligible member and the lowest queued threshold, kept incrementally,
+    /// against a scan, over random firings, releases and silencings.
+    #[test]
+    fn lowest_eligible_and_queued_match_a_scan() {
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let n = 300;
+        let mut p = pool(1.0, -10.0, n);
+        p.thresholds = (0..n).map(|_| rng.gen_range(0.0..1.0)).collect();
+        for pos in 0..n {
+            p.set_bit(pos, rng.gen_bool(0.5));
+        }
+        let mut t = 0.0;
+        for step in 0..20_000 {
+            t += rng.gen_range(0.0..2e-5);
+            if step % 97 == 0 {
+                // Out of order, as a silencing change queues a release.
+                let pos = rng.gen_range(0..n) as u32;
+                let r = t + rng.gen_range(0.0..1e-3);
+                let at = p.releases.partition_point(|&(q, _)| q <= r);
+                p.releases.insert(at, (r, pos));
+                p.requeue_lowest();
+            } else if let Some(pos) = (0..n).filter(|&q| bit(&p, q)).nth(rng.gen_range(0..4)) {
+                p.fired(pos, t);
+            }
+            while let Some(pos) = p.pop_release(t) {
+                p.set_bit(pos, rng.gen_bool(0.9));
+            }
+            let scan = (0..n).find(|&q| bit(&p, q));
+            assert_eq!(p.lowest(), scan, "step {step}");
+            let queued = p
+                .releases
+                .iter()
+                .map(|&(_, pos)| p.thresholds[pos as usize])
+                .fold(f64::INFINITY, f64::min);
+            let kept = p.lowest_queued.front().map_or(f64::INFINITY, |&(_, th)| th);
+            assert_eq!(kept, queued, "step {step}");
+        }
+    }
 }
