@@ -45,7 +45,22 @@ pub(super) fn norm(v: &[f64]) -> f64 {
 /// `v.amax()` (the largest |v_i|, 0 for an empty vector).
 #[inline]
 pub(super) fn amax(v: &[f64]) -> f64 {
-    v.iter().fold(0.0f64, |m, x| m.max(x.abs()))
+    // Four running maxima, not one chain: max is exact, so any grouping gives the same
+    // number, and a NaN is skipped either way (`>` is false for it, as `f64::max` ignores it).
+    let mut m = [0.0f64; 4];
+    let mut chunks = v.chunks_exact(4);
+    for c in &mut chunks {
+        for k in 0..4 {
+            let a = c[k].abs();
+            m[k] = if a > m[k] { a } else { m[k] };
+        }
+    }
+    for &x in chunks.remainder() {
+        let a = x.abs();
+        m[0] = if a > m[0] { a } else { m[0] };
+    }
+    let (a, b) = (m[0].max(m[1]), m[2].max(m[3]));
+    a.max(b)
 }
 
 /// `y.gemv(alpha, A, x, beta)` with A column-major, `y.len()` rows and `x.len()` columns.
