@@ -280,7 +280,7 @@ fn bad_study_configs_name_the_field() {
             "seeds",
         ),
         (
-            scaling.replace("max_neurons = 10000", "max_neurons = 0"),
+            scaling.replace("max_neurons = 100000", "max_neurons = 0"),
             "rules[2].max_neurons",
         ),
         (

@@ -25,31 +25,30 @@ pub fn spec_of(cfg: &ExperimentConfig) -> Result<Option<NetworkSpec>> {
 
 /// Estimated core-seconds of one spiking closed loop per simulated second on `plant`.
 ///
-/// Cost model, calibrated on this engine by the CIP scaling study (σ = 1e-2, default network,
-/// 15 (rule, N) rows from N = 10 to 100 000) and the bicycle network at N = 200, ‖Γ‖ = 0.002
-/// (at today's 5e-4 the bicycles fire 1.6×, not 4×, the spikes of 0.002, so the plan
-/// overestimates them):
+/// Cost model, calibrated on this engine (2026-12-18) by the CIP scaling study (σ = 1e-2,
+/// default network, all 27 (rule, N) rows from N = 10 to 100 000, pools of 2 to 25 000 per
+/// sign) and by 3 s runs of the seven shipped bicycle networks:
 /// - spikes per second per layer ≈ k / (its decoder norm): k = 21 recurrent, 231 afferent,
-///   86 motor on the CIP (normalised coordinates make k independent of σ and N); the bicycles'
-///   six-state estimator fires ≈ 8× more at the same norm;
-/// - cost per spike ≈ 10 µs (CIP) or 27 µs (bicycles), plus 0.03 µs per unit of the largest
-///   pool (the pools' near-tied candidates), plus 1 ms per simulated second for the plant and
-///   the rate loop.
+///   86 motor (normalised coordinates make k independent of σ and N; the bicycles' layers
+///   measured k = 5–70, 190–255 and 200–7 000);
+/// - a pool spike (afferent or motor, scheduled in closed form) costs ≈ 2 µs; a recurrent
+///   spike 2 µs on the CIP and 10 µs on the bicycles (their 6-D search), times
+///   (1 + N/25 000) for the tree's size (caches); plus 0.1 µs per recurrent neuron and 1 ms
+///   per simulated second (control periods, plant, rate loop).
 ///
-/// Within a factor ≈ 2 of every calibration row, which is what a shard plan needs.
+/// Within a factor ≈ 2 of the CIP rows and ≈ 3.5 of the bicycle runs (0.2–3.6 s per
+/// simulated second), which is what a shard plan needs.
 pub fn cost_per_sim_s(spec: &NetworkSpec, plant: &str) -> f64 {
-    let bicycle = plant != "cip";
-    let (rate_factor, per_spike_s) = if bicycle { (8.0, 27e-6) } else { (1.0, 10e-6) };
+    let per_recurrent_spike_s = if plant == "cip" { 2e-6 } else { 10e-6 };
     let norm = |v: f64| v.max(1e-12);
-    let spikes = rate_factor
-        * (21.0 / norm(spec.recurrent_decoder_norm())
-            + 231.0 / norm(spec.afferent_decoder())
-            + 86.0 / norm(spec.motor_decoder()));
-    let pool = spec
-        .afferent
-        .neurons_per_sign
-        .max(spec.motor.neurons_per_sign) as f64;
-    (1e-3 + spikes * (per_spike_s + 3e-8 * pool)).min(1e9)
+    let n = spec.recurrent.neurons as f64;
+    let recurrent = 21.0 / norm(spec.recurrent_decoder_norm());
+    let pools = 231.0 / norm(spec.afferent_decoder()) + 86.0 / norm(spec.motor_decoder());
+    let per_s = 1e-3
+        + 1e-7 * n
+        + recurrent * per_recurrent_spike_s * (1.0 + n / 25_000.0)
+        + pools * 2e-6;
+    per_s.min(1e9)
 }
 
 /// The (σ index, seed index) points of the spiking half, grid order.
