@@ -44,10 +44,8 @@ pub fn cost_per_sim_s(spec: &NetworkSpec, plant: &str) -> f64 {
     let n = spec.recurrent.neurons as f64;
     let recurrent = 21.0 / norm(spec.recurrent_decoder_norm());
     let pools = 231.0 / norm(spec.afferent_decoder()) + 86.0 / norm(spec.motor_decoder());
-    let per_s = 1e-3
-        + 1e-7 * n
-        + recurrent * per_recurrent_spike_s * (1.0 + n / 25_000.0)
-        + pools * 2e-6;
+    let per_s =
+        1e-3 + 1e-7 * n + recurrent * per_recurrent_spike_s * (1.0 + n / 25_000.0) + pools * 2e-6;
     per_s.min(1e9)
 }
 
