@@ -314,8 +314,9 @@ fn pinned_spike_counts_for_a_fixed_seed() {
     // the curvature bound took UᵀFw exactly (same 829 spikes; 3371 → 3351 substeps, 3828 →
     // 3807 root iterations), and when the refinement gave each candidate its own part of it
     // (same spikes; 3807 → 2727 root iterations: the leaky voltages decelerate, so their
-    // bounds are tighter).
-    assert_eq!((ev.spikes, ev.substeps, ev.root_iters), (829, 3351, 2727));
+    // bounds are tighter). Again when every neuron's root took its own curvature, not the
+    // group's (same 829 spikes; 3351 → 2844 substeps, 2727 → 2485 root iterations).
+    assert_eq!((ev.spikes, ev.substeps, ev.root_iters), (829, 2844, 2485));
     assert_eq!(ck.spikes, 799);
 }
 

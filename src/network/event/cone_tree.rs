@@ -167,6 +167,8 @@ pub(super) struct Forest {
     stack: Vec<(u32, f64)>,
     near: Projected,
     far: Projected,
+    /// The readout's acceleration ã = UᵀFw as the root query's node and leaf curvatures see it.
+    accel: Projected,
     scratch: RootScratch,
 }
 
@@ -282,6 +284,7 @@ impl Forest {
             stack: Vec::new(),
             near: Projected::default(),
             far: Projected::default(),
+            accel: Projected::default(),
             scratch: RootScratch::default(),
         }
     }
@@ -537,9 +540,12 @@ fn order_bits(r: f64) -> u64 {
 #[derive(Debug, Clone, Copy)]
 pub(super) struct RootQuery<'a> {
     pub(super) horizon: f64,
-    /// The curvature bound C over `horizon` of each tree (tree k is span group k,
+    /// The readout's acceleration ã = UᵀFw at the query's state: neuron i's curvature is
+    /// its own ũ_iᵀã plus its tree's drift.
+    pub(super) accel: &'a [f64],
+    /// The drift bound δ over `horizon` of each tree (tree k is span group k,
     /// [`super::spans`]).
-    pub(super) curvs: &'a [f64],
+    pub(super) drifts: &'a [f64],
     pub(super) slack: f64,
     pub(super) t_rho: f64,
     pub(super) limits: &'a [usize],
@@ -563,13 +569,14 @@ impl Forest {
         mut exact: impl FnMut(usize, f64) -> Option<f64>,
     ) -> f64 {
         let norm = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
-        let norms = (norm(z_read), norm(v_read));
+        let norms = (norm(z_read), norm(v_read), norm(q.accel));
         let mut h = q.horizon;
         let Forest {
             trees,
             proofs,
             near,
             far,
+            accel,
             scratch,
             ..
         } = self;
@@ -587,13 +594,15 @@ impl Forest {
             // spikes) loosened its curvature and cost the BDP 1.4× the substeps.
             near.fill(tree, z_read, norms.0);
             far.fill(tree, v_read, norms.1);
+            accel.fill(tree, q.accel, norms.2);
             let cx = RootCtx {
                 near,
                 far,
+                accel,
                 norms,
                 decay: tree.decay(q.t_rho),
                 q: &q,
-                curv: q.curvs[k],
+                drift: q.drifts[k],
                 keep: q.limits[tree.population] + 1,
             };
             // Spans of small dimension compiled apart (planar recurrent layers, pool axes,
@@ -627,11 +636,12 @@ impl Forest {
 struct RootCtx<'a> {
     near: &'a Projected,
     far: &'a Projected,
-    norms: (f64, f64),
+    accel: &'a Projected,
+    norms: (f64, f64, f64),
     decay: f64,
     q: &'a RootQuery<'a>,
-    /// This tree's curvature bound.
-    curv: f64,
+    /// This tree's drift bound (a neuron's curvature is ũᵀã plus it).
+    drift: f64,
     /// Roots kept: the population's limit + 1.
     keep: usize,
 }
@@ -734,7 +744,7 @@ impl ReadoutTree {
                 }
                 stats.voltage_evals += 1;
                 let id = self.ids[pos];
-                if let Some(r) = exact(id as usize, cx.curv) {
+                if let Some(r) = exact(id as usize, cx.drift) {
                     if r < c {
                         kept.push((order_bits(r), id));
                         if kept.len() > keep {
@@ -1075,6 +1085,9 @@ impl ReadoutTree {
             // Nobody in the node may fire.
             return f64::INFINITY;
         }
+        // The members' curvatures ũᵀã + δ are at most the cone's bound of ã plus δ: negative
+        // where the readout decelerates along the node, as it does toward the next spiker.
+        let curv = self.cone_max::<DP>(k, cx.accel) + 1e-12 * cx.norms.2 + cx.drift;
         let cut = c * (1.0 + 1e-9);
         let t = cut.min(self.trace_reach);
         if DP != 2 || nd.sin_a < 1e-6 || t.is_nan() || t <= 0.0 {
@@ -1085,7 +1098,7 @@ impl ReadoutTree {
             // nodes.
             let s =
                 self.cone_max::<DP>(k, far) + self.lambda * cx.decay * nd.trace_max * (1.0 + 1e-12);
-            return quadratic_root(m, s, cx.curv) * (1.0 - 1e-9);
+            return quadratic_root(m, s, curv) * (1.0 - 1e-9);
         }
         let g = |t: f64| {
             let (a, x) = (az + t * av, (xz + t * xv).abs());
@@ -1100,14 +1113,14 @@ impl ReadoutTree {
         let trace_slope = self.lambda * cx.decay * nd.trace_min * (1.0 + 1e-12);
         // Each chord's root in units of its T (m + ρ(ΔT + trace·T) + Cρ²T²/2): one division,
         // the root's own.
-        let r = t * quadratic_root(m, g(t) - g0 + trace_slope * t, cx.curv * t * t);
+        let r = t * quadratic_root(m, g(t) - g0 + trace_slope * t, curv * t * t);
         if r < t {
             // The chord over the whole cut is loose for a root well inside it: once more
             // over [0, T₂], T₂ just past that root. No root is below T₂ if this chord has
             // none before it.
             let t2 = CHORD_REACH * r;
             if t2 < t {
-                let r2 = t2 * quadratic_root(m, g(t2) - g0 + trace_slope * t2, cx.curv * t2 * t2);
+                let r2 = t2 * quadratic_root(m, g(t2) - g0 + trace_slope * t2, curv * t2 * t2);
                 return r.max(r2.min(t2)) * (1.0 - 1e-9);
             }
             r * (1.0 - 1e-9)
@@ -1136,35 +1149,43 @@ impl ReadoutTree {
     ) {
         let (q, decay) = (cx.q, cx.decay);
         let (dp, n) = (if DP > 0 { DP } else { self.dp }, self.ids.len());
-        let (near, far) = (cx.near, cx.far);
+        let (near, far, accel) = (cx.near, cx.far, cx.accel);
         let len = hi - lo;
         let (mut along, mut vel) = ([0.0; LEAF_SIZE_WIDE], [0.0; LEAF_SIZE_WIDE]);
-        let (along, vel) = (&mut along[..len], &mut vel[..len]);
+        let mut acc = [0.0; LEAF_SIZE_WIDE];
+        let (along, vel, acc) = (&mut along[..len], &mut vel[..len], &mut acc[..len]);
         for k in 0..dp {
             let col = &self.span_dirs[k * n + lo..k * n + hi];
-            let (zk, vk) = (near.zp[k], far.zp[k]);
-            for ((a, v), &u) in along.iter_mut().zip(vel.iter_mut()).zip(col) {
+            let (zk, vk, ak) = (near.zp[k], far.zp[k], accel.zp[k]);
+            for (((a, v), c), &u) in along
+                .iter_mut()
+                .zip(vel.iter_mut())
+                .zip(acc.iter_mut())
+                .zip(col)
+            {
                 *a += u * zk;
                 *v += u * vk;
+                *c += u * ak;
             }
         }
         let m_allow = 1e-12 * cx.norms.0 + near.slack + q.slack;
         let s_allow = 1e-12 * cx.norms.1 + far.slack;
+        let c_allow = 1e-12 * cx.norms.2 + accel.slack + cx.drift;
         let (theta, trace) = (&self.theta[lo..hi], &self.trace[lo..hi]);
-        let curv = cx.curv;
         if dp <= 2 {
             // Narrow spans: the tree opens few leaves, and most of their positions are near.
             for j in 0..len {
                 let m = leaf_margin(along[j], theta[j], trace[j], decay) + m_allow;
                 let s = vel[j] + s_allow + self.lambda * decay * trace[j] * (1.0 + 1e-12);
-                out[j] = root_no_branch(m.min(0.0), s, curv) * (1.0 - 1e-9);
+                out[j] = root_no_branch(m.min(0.0), s, acc[j] + c_allow) * (1.0 - 1e-9);
             }
             return;
         }
-        // Wide spans (BDP: −4 % CPU; bench scn in 2-D: +3.5 %, hence not there): the bound
-        // m + sτ + Cτ²/2 is convex (C ≥ 0) and starts below 0 unless m ≥ 0, so its root is
+        // Wide spans (BDP: −4 % CPU; bench scn in 2-D: +3.5 %, hence not there): with C ≥ 0
+        // the bound m + sτ + Cτ²/2 is convex and starts below 0 unless m ≥ 0, so its root is
         // below the cut only if it is ≥ 0 at the cut; tested a little past the cut, with the
-        // rounding of its three terms allowed for.
+        // rounding of its three terms allowed for. A concave bound (C < 0) may cross and
+        // fall back before the cut, so it always gets its root.
         let at = if cut.is_finite() {
             cut * (1.0 + 1e-6)
         } else {
@@ -1174,18 +1195,20 @@ impl ReadoutTree {
         for j in 0..len {
             let m = leaf_margin(along[j], theta[j], trace[j], decay) + m_allow;
             let s = vel[j] + s_allow + self.lambda * decay * trace[j] * (1.0 + 1e-12);
-            let (lin, quad) = (at * s, 0.5 * curv * at * at);
-            let reach = m + lin + quad + 1e-12 * (m.abs() + lin.abs() + quad);
-            let near_cut = m >= 0.0 || reach >= 0.0 || !cut.is_finite();
+            let c = acc[j] + c_allow;
+            let (lin, quad) = (at * s, 0.5 * c * at * at);
+            let reach = m + lin + quad + 1e-12 * (m.abs() + lin.abs() + quad.abs());
+            let near_cut = m >= 0.0 || reach >= 0.0 || c < 0.0 || !cut.is_finite();
             along[j] = m;
             vel[j] = s;
+            acc[j] = c;
             out[j] = if near_cut { f64::NAN } else { f64::INFINITY };
             any |= near_cut;
         }
         if any {
             for j in 0..len {
                 if out[j].is_nan() {
-                    out[j] = root_no_branch(along[j].min(0.0), vel[j], curv) * (1.0 - 1e-9);
+                    out[j] = root_no_branch(along[j].min(0.0), vel[j], acc[j]) * (1.0 - 1e-9);
                 }
             }
         }

@@ -19,15 +19,20 @@
 //! −κρ_i(s+τ) ≤ −κρ_i(s+h), and κρ_i(s+τ) ≥ κρ_i(s)(1 − λτ) for a linear bound.
 //!
 //! **Step.** After the spikes of an instant, each eligible neuron's own second-order bound
-//! m_i + τ·slope_i + C_gτ²/2 (traces linearised, τ ≤ h₀ ≤ 1/‖F‖) has a first root r_i. C_g
-//! is one number per group of neurons (a population, blind or not) ≥ every member's C(ũ_i):
-//! ‖UᵀFw‖ + δ for a group over the whole readout, and for a group whose readouts lie in a
-//! smaller span P, ‖PᵀUᵀFw‖ + δ with ‖PᵀUᵀF‖ in place of ‖UᵀF‖ (`spans`). On the CIP and the
-//! bicycles the recurrent spans drift 5–22× less than the whole readout; that took the BDP's
-//! substeps per spike from 1.21 to 1.07. The step h is the smallest of h₀, the end of the
-//! call, the next refractory end and, per population, the (k + 1)-th smallest r_i
-//! (k = min(`max_list_candidates`, 1), larger for pools); the candidates are the neurons
-//! with r_i < h, and every other neuron is proven silent over [s, s+h] by its own bound. The tree finds these roots best first, so one query
+//! m_i + τ·slope_i + C_iτ²/2 (traces linearised, τ ≤ h₀ ≤ 1/‖F‖) has a first root r_i, with
+//! its own curvature C_i = ũ_iᵀUᵀFw + δ_g. δ_g is one number per group of neurons (a
+//! population, blind or not): δ for a group over the whole readout, and for a group whose
+//! readouts lie in a smaller span P, δ with ‖PᵀUᵀF‖ in place of ‖UᵀF‖ (`spans`). On the CIP
+//! and the bicycles the recurrent spans drift 5–22× less than the whole readout. The own part
+//! ũ_iᵀUᵀFw is negative toward the next spiker (a leaky voltage decelerates as it nears
+//! threshold: −60 … −200 against ‖UᵀFw‖ = 65 … 235 in `bench scn` at N = 1 600), so the
+//! second neuron's root is far later than with one curvature ‖UᵀFw‖ + δ for all, and fewer
+//! substeps end at it without a spike (2.13 → 1.32 per spike there). The step h is the
+//! smallest of h₀, the end of the call, the next refractory end and, per population, the
+//! (k + 1)-th smallest r_i (k = min(`max_list_candidates`, 1), larger for pools); the
+//! candidates are the neurons with r_i < h, and every other neuron is proven silent over
+//! [s, s+h] by its own bound. The tree finds these roots best first (its nodes bound the
+//! members' curvatures by the cone's bound of UᵀFw), so one query
 //! gives both the length and the list. No candidates: take the step exactly. If more than k
 //! roots fall within 64 `time_tol_s` (a dense cap about to cross), the length comes instead
 //! from the leader's bound and the extrapolated-readout test: neuron i can only fire in
@@ -261,7 +266,8 @@ pub struct EventSim {
     /// The neuron groups' readout spans, and each group's curvature bound over the
     /// current substep.
     spans: Spans,
-    curvs: Vec<f64>,
+    /// Per span group, the drift bound δ of the substep's roots.
+    drifts: Vec<f64>,
 }
 
 const NOT_POOLED: (u32, u32) = (u32::MAX, u32::MAX);
@@ -452,7 +458,7 @@ impl EventSim {
             pools,
             pooled,
             blind_neurons,
-            curvs: vec![0.0; spans.groups.len()],
+            drifts: vec![0.0; spans.groups.len()],
             spans,
             net,
             state,
@@ -874,19 +880,16 @@ impl EventSim {
         }
         let (wn, _) = self.velocity(None);
         let (drift, spread) = self.curvature(wn, full);
-        // One curvature per group (≥ every member's), not per neuron: the tree's node bounds
-        // could not use each neuron's own part, and at 1e5 neurons their looser cut cost
-        // 45 % more.
+        // The dense path's common curvature (≥ every neuron's); the roots take each neuron's
+        // own ũᵀã plus its group's drift.
         let curv = kernels::norm(self.a_read.as_slice()) + drift;
         let slack = 1e-12 * kernels::norm(self.z_read.as_slice());
 
         // Length and list in one query: the step ends where the (limit + 1)-th neuron's own
         // bound could first reach threshold, and lists those that could before.
         let rounding = self.rounding(wn);
-        for g in 0..self.curvs.len() {
-            self.curvs[g] = self
-                .spans
-                .curvature(g, self.a_read.as_slice(), spread, rounding, curv);
+        for g in 0..self.drifts.len() {
+            self.drifts[g] = self.spans.group_drift(g, spread, rounding, drift);
         }
         let h_first = self.first_crossings(t, full, slack);
         let tau = if h_first >= full || h_first >= 64.0 * tol {
@@ -981,15 +984,16 @@ impl EventSim {
     }
 
     /// Neuron i's own crossing bound from the current state: the first root of
-    /// m_i + slack + τ·slope_i + Cτ²/2 (traces at t, linearised), ∞ if never; `None` if i
-    /// may not fire at t.
+    /// m_i + slack + τ·slope_i + C_iτ²/2 (traces at t, linearised; C_i = ũ_iᵀã + `drift`,
+    /// its own curvature), ∞ if never; `None` if i may not fire at t.
     #[inline]
-    fn own_root(&self, i: usize, t: f64, curv: f64, slack: f64) -> Option<f64> {
+    fn own_root(&self, i: usize, t: f64, drift: f64, slack: f64) -> Option<f64> {
         if !searchable(&self.pooled, &self.net, &self.state, i, t) {
             return None;
         }
         let reset = self.state.reset_term(&self.net, i, t);
         let m = (Self::margin_given_reset(&self.net, &self.z_read, i, reset) + slack).min(0.0);
+        let curv = self.own_curvature(i, drift);
         Some(quadratic_root(m, self.slope_given_reset(i, reset), curv))
     }
 
@@ -1011,7 +1015,8 @@ impl EventSim {
             let mut tree = self.tree.take().expect("checked");
             let q = RootQuery {
                 horizon: full,
-                curvs: &self.curvs,
+                accel: self.a_read.as_slice(),
+                drifts: &self.drifts,
                 slack,
                 t_rho: t,
                 limits: &self.root_limits,
@@ -1039,8 +1044,8 @@ impl EventSim {
                         continue;
                     }
                     self.stats.voltage_evals += 1;
-                    let curv = self.curvs[self.spans.group_of(i)];
-                    if let Some(r) = self.own_root(i, t, curv, slack) {
+                    let drift = self.drifts[self.spans.group_of(i)];
+                    if let Some(r) = self.own_root(i, t, drift, slack) {
                         if r < full {
                             self.pop_roots.push(r);
                             self.roots.push((i as u32, r));

@@ -41,7 +41,6 @@ pub(super) struct Spans {
     pub(super) groups: Vec<Group>,
     /// Group index of each neuron.
     group_of: Vec<u32>,
-    buf: Vec<f64>,
 }
 
 /// The unit readouts ũ_i in readout coordinates, d per neuron (kept only while building: at
@@ -105,11 +104,7 @@ impl Spans {
                 groups.push(group);
             }
         }
-        Spans {
-            groups,
-            group_of,
-            buf: Vec::new(),
-        }
+        Spans { groups, group_of }
     }
 
     pub(super) fn group_of(&self, i: usize) -> usize {
@@ -123,33 +118,18 @@ impl Spans {
         cone_dirs(&self.groups[g], unit, unit.len() / n.max(1), n).0
     }
 
-    /// Group g's curvature bound: `global` (the stepper's C) over the whole readout, else
-    /// ‖Pᵀa‖ + tol·‖a‖ + `uf_norm`·`spread` + `rounding` for a = UᵀFw (`accel`) and
-    /// `spread` = ‖w‖(e^{φh} − 1)(1 + 1e-9).
-    pub(super) fn curvature(
-        &mut self,
-        g: usize,
-        accel: &[f64],
-        spread: f64,
-        rounding: f64,
-        global: f64,
-    ) -> f64 {
-        let group = &self.groups[g];
-        let Some(pm) = &group.proj else {
-            return global;
-        };
-        self.buf.resize(group.dp, 0.0);
-        project(pm, group.dp, accel, &mut self.buf);
-        norm(&self.buf) + group.tol * norm(accel) + group.uf_norm * spread + rounding
+    /// Neuron i's drift bound δ over a spread (`spread` = ‖w‖(e^{φh} − 1)(1 + 1e-9)): its
+    /// group's `uf_norm`·`spread` + `rounding`, or `global` (the whole readout's δ) when its
+    /// group spans the whole readout. Its curvature is then ũ_iᵀUᵀFw + δ.
+    pub(super) fn drift(&self, i: usize, spread: f64, rounding: f64, global: f64) -> f64 {
+        self.group_drift(self.group_of(i), spread, rounding, global)
     }
 
-    /// Neuron i's drift bound over a spread (as [`Self::curvature`] without the acceleration):
-    /// `global` when its group spans the whole readout.
-    pub(super) fn drift(&self, i: usize, spread: f64, rounding: f64, global: f64) -> f64 {
-        let group = &self.groups[self.group_of(i)];
-        match group.proj {
+    /// [`Self::drift`] of group g's neurons.
+    pub(super) fn group_drift(&self, g: usize, spread: f64, rounding: f64, global: f64) -> f64 {
+        match self.groups[g].proj {
             None => global,
-            Some(_) => group.uf_norm * spread + rounding,
+            Some(_) => self.groups[g].uf_norm * spread + rounding,
         }
     }
 }
