@@ -1048,9 +1048,11 @@ impl ReadoutTree {
     /// directions) their sum is far looser than g(T). A member's trace enters its bound as
     /// −decay·c_iR_i(1 − λτ), which for λτ ≤ 1 is largest for the smallest trace: margin
     /// and slope both take the node's smallest trace, and T is at most 1/λ (lowered by
-    /// 1e-9). No member's root is below the root of that quadratic, or below T if it
-    /// has none before T; +∞ says T is the cut. Planar spans only (see below); other
-    /// nodes keep the maxima taken apart.
+    /// 1e-9). The curvature is the cone's bound of ã = UᵀFw plus the tree's drift, ≥ each
+    /// member's own ũᵀã + δ (and negative for a node the readout decelerates along). No
+    /// member's root is below the root of that quadratic, or below T if it has none before
+    /// T; +∞ says T is the cut. Planar spans only (see below); other nodes keep the maxima
+    /// taken apart.
     #[inline(always)]
     fn node_root<const DP: usize>(&self, k: usize, cx: &RootCtx, c: f64) -> f64 {
         let q = cx.q;

@@ -263,8 +263,7 @@ pub struct EventSim {
     pooled: Vec<(u32, u32)>,
     /// Neurons in blind trees (module docs, "Blind trees").
     blind_neurons: usize,
-    /// The neuron groups' readout spans, and each group's curvature bound over the
-    /// current substep.
+    /// The neuron groups' readout spans.
     spans: Spans,
     /// Per span group, the drift bound δ of the substep's roots.
     drifts: Vec<f64>,

@@ -6,12 +6,13 @@
 //! - ũ_iᵀa ≤ ‖Pᵀa‖ + tol·‖a‖ for any a in readout coordinates,
 //! - ‖ũ_iᵀUᵀF v‖ ≤ `uf_norm`·‖v‖ for any latent v.
 //!
-//! So a group's curvature bound [`Spans::curvature`] is ≥ each member's C(ũ_i) of the module
-//! docs of [`super`], and far below the whole readout's when the group's span is off the fast
-//! coordinates (the bicycles' recurrent complement: ‖PᵀUᵀF‖ = 1.4e3 against ‖UᵀF‖ = 9.1e3;
-//! the CIP's recurrent layer: 6.3 against 142). A group over the whole readout uses the
-//! stepper's own curvature, number for number. The tree and the scan take their bounds from
-//! the same groups, so they give the same spikes.
+//! So a member's curvature ũ_iᵀUᵀFw + δ_g, with the group's drift δ_g = `uf_norm`·‖w‖(e^{φh} − 1)
+//! ([`Spans::group_drift`]), is ≥ its C(ũ_i) of the module docs of [`super`], and δ_g is far
+//! below the whole readout's when the group's span is off the fast coordinates (the bicycles'
+//! recurrent complement: ‖PᵀUᵀF‖ = 1.4e3 against ‖UᵀF‖ = 9.1e3; the CIP's recurrent layer:
+//! 6.3 against 142). A group over the whole readout uses the stepper's own δ, number for
+//! number. The tree and the scan take their bounds from the same groups, so they give the same
+//! spikes.
 
 use nalgebra::DMatrix;
 
