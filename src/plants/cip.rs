@@ -3,7 +3,7 @@
 
 use super::Plant;
 use crate::error::{Result, SpindleError};
-use nalgebra::DMatrix;
+use nalgebra::{DMatrix, DVector};
 use num_dual::DualNum;
 use serde::{Deserialize, Serialize};
 
@@ -134,6 +134,15 @@ impl Cip {
     }
 }
 
+impl Cip {
+    /// D(θ, θ̇) of the one joint (see [`Plant::forces`]).
+    fn force<T: DualNum<f64> + Copy>(&self, q: T, qd: T) -> T {
+        let p = &self.p;
+        let half_mgl = 0.5 * p.mass_kg * p.gravity_mps2 * p.length_m;
+        qd * p.damping_nms_per_rad - q.sin() * half_mgl + q * p.stiffness_nm_per_rad
+    }
+}
+
 impl Plant for Cip {
     fn name(&self) -> &'static str {
         "cip"
@@ -151,9 +160,15 @@ impl Plant for Cip {
         DMatrix::from_element(1, 1, self.inertia_kgm2())
     }
     fn forces<T: DualNum<f64> + Copy>(&self, q: &[T], qd: &[T]) -> Vec<T> {
-        let p = &self.p;
-        let half_mgl = 0.5 * p.mass_kg * p.gravity_mps2 * p.length_m;
-        vec![qd[0] * p.damping_nms_per_rad - q[0].sin() * half_mgl + q[0] * p.stiffness_nm_per_rad]
+        vec![self.force(q[0], qd[0])]
+    }
+    /// The default's arithmetic (H z − D, then the Cholesky solve of the 1 × 1 mass
+    /// matrix: two divisions by √I) without its nine small allocations, which were 6 % of a
+    /// CIP closed loop.
+    fn accel(&self, q: &[f64], qd: &[f64], z: &[f64]) -> DVector<f64> {
+        let l = self.inertia_kgm2().sqrt();
+        let rhs = 1.0 * z[0] - self.force(q[0], qd[0]);
+        DVector::from_element(1, rhs / l / l)
     }
     fn input_matrix(&self) -> DMatrix<f64> {
         DMatrix::from_element(1, 1, 1.0)
