@@ -24,8 +24,9 @@ fn log_slope(x: &[f64], y: &[f64]) -> f64 {
 fn theta_difference_falls_as_one_over_n() {
     // One realisation's slope scatters by ±0.15 (seeds 17–22: −1.12 … −1.66), and any change
     // to spike timing, even within the engine's tolerance, draws another realisation. So the
-    // slope is that of the geometric mean over four seeds: −1.50 measured (−1.35 before the
-    // afferent pools were scheduled in closed form, same seeds).
+    // slope is that of the geometric mean over four seeds: −1.41 measured since the roots take
+    // their own curvatures (−1.50 before, −1.35 before the afferent pools were scheduled in
+    // closed form, same seeds).
     let sizes = [50usize, 100, 200, 400];
     let seeds = [17u64, 18, 19, 20];
     let mut log_mean = [0.0f64; 4];
