@@ -192,6 +192,25 @@ mod tests {
         assert!((hi - 0.2293).abs() < 5e-5, "{hi}");
     }
 
+    /// The allocation-free accel is the matrices' solve, bit for bit, over the range of
+    /// states and torques a closed loop visits.
+    #[test]
+    fn accel_is_the_matrix_solve_to_the_bit() {
+        let cip = CipParams::paper().validate().unwrap();
+        for k in 0..2000 {
+            let x = k as f64 / 2000.0;
+            let (q, qd) = (0.6 * (x - 0.5), 3.0 * (0.37 - x) * x);
+            let z = 400.0 * ((7.0 * x).sin() - 0.2);
+            let fast = cip.accel(&[q], &[qd], &[z]);
+            let solved = super::super::solve_accel(&cip, &[q], &[qd], &[z]);
+            assert_eq!(
+                fast[0].to_bits(),
+                solved[0].to_bits(),
+                "q {q}, qd {qd}, z {z}"
+            );
+        }
+    }
+
     #[test]
     fn stiffness_is_64_percent_of_critical() {
         let p = CipParams::paper();

@@ -111,16 +111,7 @@ pub trait Plant: Send + Sync {
 
     /// Joint accelerations θ̈ = M(θ)⁻¹ (H z − D(θ, θ̇)).
     fn accel(&self, q: &[f64], qd: &[f64], z: &[f64]) -> DVector<f64> {
-        let d = self.forces(q, qd);
-        let rhs = self.input_matrix() * DVector::from_column_slice(z) - DVector::from_vec(d);
-        let m = self.mass_matrix(q);
-        match m.clone().cholesky() {
-            Some(ch) => ch.solve(&rhs),
-            None => m
-                .lu()
-                .solve(&rhs)
-                .expect("mass matrix is singular: validated plants keep it positive definite"),
-        }
+        solve_accel(self, q, qd, z)
     }
 
     /// The state-space right-hand side ẋ = Φ(x, z) written into `dx`.
@@ -129,6 +120,21 @@ pub trait Plant: Send + Sync {
         let acc = self.accel(&x[..n], &x[n..], z);
         dx[..n].copy_from_slice(&x[n..]);
         dx[n..].copy_from_slice(acc.as_slice());
+    }
+}
+
+/// [`Plant::accel`] from the plant's matrices: M(θ)⁻¹(H z − D) by Cholesky (LU if M is not
+/// positive definite). A plant may compute the same numbers without the matrices.
+pub fn solve_accel<P: Plant + ?Sized>(plant: &P, q: &[f64], qd: &[f64], z: &[f64]) -> DVector<f64> {
+    let d = plant.forces(q, qd);
+    let rhs = plant.input_matrix() * DVector::from_column_slice(z) - DVector::from_vec(d);
+    let m = plant.mass_matrix(q);
+    match m.clone().cholesky() {
+        Some(ch) => ch.solve(&rhs),
+        None => m
+            .lu()
+            .solve(&rhs)
+            .expect("mass matrix is singular: validated plants keep it positive definite"),
     }
 }
 

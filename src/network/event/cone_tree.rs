@@ -543,6 +543,9 @@ pub(super) struct RootQuery<'a> {
     /// The readout's acceleration ã = UᵀFw at the query's state: neuron i's curvature is
     /// its own ũ_iᵀã plus its tree's drift.
     pub(super) accel: &'a [f64],
+    /// (‖z̃‖, ‖ṽ‖, ‖ã‖) of the two readout points and the acceleration, as the stepper has
+    /// them, for the bounds' rounding allowances.
+    pub(super) norms: (f64, f64, f64),
     /// The drift bound δ over `horizon` of each tree (tree k is span group k,
     /// [`super::spans`]).
     pub(super) drifts: &'a [f64],
@@ -568,8 +571,7 @@ impl Forest {
         stats: &mut EventStats,
         mut exact: impl FnMut(usize, f64) -> Option<f64>,
     ) -> f64 {
-        let norm = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
-        let norms = (norm(z_read), norm(v_read), norm(q.accel));
+        let norms = q.norms;
         let mut h = q.horizon;
         let Forest {
             trees,

@@ -877,12 +877,14 @@ impl EventSim {
         if !std::mem::take(&mut self.z_read_current) {
             self.update_z_read();
         }
-        let (wn, _) = self.velocity(None);
+        let (wn, vn) = self.velocity(None);
         let (drift, spread) = self.curvature(wn, full);
         // The dense path's common curvature (≥ every neuron's); the roots take each neuron's
         // own ũᵀã plus its group's drift.
-        let curv = kernels::norm(self.a_read.as_slice()) + drift;
-        let slack = 1e-12 * kernels::norm(self.z_read.as_slice());
+        let an = kernels::norm(self.a_read.as_slice());
+        let curv = an + drift;
+        let zn = kernels::norm(self.z_read.as_slice());
+        let slack = 1e-12 * zn;
 
         // Length and list in one query: the step ends where the (limit + 1)-th neuron's own
         // bound could first reach threshold, and lists those that could before.
@@ -890,7 +892,7 @@ impl EventSim {
         for g in 0..self.drifts.len() {
             self.drifts[g] = self.spans.group_drift(g, spread, rounding, drift);
         }
-        let h_first = self.first_crossings(t, full, slack);
+        let h_first = self.first_crossings(t, full, slack, (zn, vn, an));
         let tau = if h_first >= full || h_first >= 64.0 * tol {
             self.many_candidates = false;
             h_first.min(full)
@@ -1006,7 +1008,8 @@ impl EventSim {
     /// smallest of `full` and, per population, the (limit + 1)-th smallest root; `cand` gets
     /// every eligible neuron whose root is < h. Every other neuron is proven below threshold
     /// over [t, t + h] by its own bound. Scan and tree give the same h and the same set.
-    fn first_crossings(&mut self, t: f64, full: f64, slack: f64) -> f64 {
+    /// `norms`: ‖z̃‖, ‖ṽ‖ and ‖ã‖ at t.
+    fn first_crossings(&mut self, t: f64, full: f64, slack: f64, norms: (f64, f64, f64)) -> f64 {
         self.cand.clear();
         self.roots.clear();
         let mut h = full;
@@ -1015,6 +1018,7 @@ impl EventSim {
             let q = RootQuery {
                 horizon: full,
                 accel: self.a_read.as_slice(),
+                norms,
                 drifts: &self.drifts,
                 slack,
                 t_rho: t,
@@ -1029,7 +1033,7 @@ impl EventSim {
                 q,
                 &mut roots,
                 &mut stats,
-                |i, c| self.own_root(i, t, c, slack),
+                |i, drift| self.own_root(i, t, drift, slack),
             );
             self.roots = roots;
             self.stats = stats;

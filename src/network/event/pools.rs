@@ -41,11 +41,10 @@ pub(super) struct Pool {
     /// (release time, position) of refractory members, earliest first: one refractory period
     /// for all, so they end in the order they started.
     releases: VecDeque<(f64, u32)>,
-    /// The smallest threshold in `releases` and, after it, the smallest of those queued
-    /// later, recursively (a monotone queue): (queue number, threshold). Queue numbers count
-    /// from `popped`, the releases taken so far.
-    lowest_queued: VecDeque<(u64, f64)>,
-    popped: u64,
+    /// The position in `releases` of the lowest threshold and, after it, of the lowest of
+    /// those queued later, recursively (a monotone queue). A member is queued at most once
+    /// (it is refractory until released), so a position names its entry.
+    lowest_queued: VecDeque<u32>,
     refractory_s: f64,
 }
 
@@ -85,14 +84,9 @@ impl Pool {
             return None;
         }
         self.releases.pop_front();
-        if self
-            .lowest_queued
-            .front()
-            .is_some_and(|&(k, _)| k == self.popped)
-        {
+        if self.lowest_queued.front() == Some(&pos) {
             self.lowest_queued.pop_front();
         }
-        self.popped += 1;
         Some(pos as usize)
     }
 
@@ -129,8 +123,12 @@ impl Pool {
         // threshold by then; the queue is in time order, so stop at the first release
         // after `best`.
         let reach = self.reach(v0, drive);
-        match self.lowest_queued.front() {
-            Some(&(_, th)) if th <= v0 || th < reach => {}
+        match self
+            .lowest_queued
+            .front()
+            .map(|&p| self.thresholds[p as usize])
+        {
+            Some(th) if th <= v0 || th < reach => {}
             _ => return best,
         }
         for &(r, pos) in &self.releases {
@@ -197,24 +195,26 @@ impl Pool {
         if self.refractory_s > 0.0 {
             self.set_bit(pos, false);
             self.releases.push_back((t + self.refractory_s, pos as u32));
-            let k = self.popped + self.releases.len() as u64 - 1;
-            self.queue_lowest(k, self.thresholds[pos]);
+            self.queue_lowest(pos as u32);
         }
     }
 
-    fn queue_lowest(&mut self, k: u64, th: f64) {
-        while self.lowest_queued.back().is_some_and(|&(_, b)| b >= th) {
+    fn queue_lowest(&mut self, pos: u32) {
+        let th = self.thresholds[pos as usize];
+        while let Some(&b) = self.lowest_queued.back() {
+            if self.thresholds[b as usize] < th {
+                break;
+            }
             self.lowest_queued.pop_back();
         }
-        self.lowest_queued.push_back((k, th));
+        self.lowest_queued.push_back(pos);
     }
 
     /// `lowest_queued` anew, after a release was queued out of order.
     fn requeue_lowest(&mut self) {
         self.lowest_queued.clear();
         for k in 0..self.releases.len() {
-            let th = self.thresholds[self.releases[k].1 as usize];
-            self.queue_lowest(self.popped + k as u64, th);
+            self.queue_lowest(self.releases[k].1);
         }
     }
 
@@ -288,7 +288,6 @@ pub(super) fn feedforward_pools(net: &LatentNetwork, state: &LatentState) -> Vec
             first_word: ids.len().div_ceil(64),
             releases: VecDeque::new(),
             lowest_queued: VecDeque::new(),
-            popped: 0,
             refractory_s,
             members: ids,
         };
@@ -327,7 +326,6 @@ mod tests {
             first_word: members.div_ceil(64),
             releases: VecDeque::new(),
             lowest_queued: VecDeque::new(),
-            popped: 0,
             refractory_s: 1e-3,
         }
     }
@@ -387,8 +385,13 @@ mod tests {
         for step in 0..20_000 {
             t += rng.gen_range(0.0..2e-5);
             if step % 97 == 0 {
-                // Out of order, as a silencing change queues a release.
+                // Out of order, as a silencing change queues a release: of a refractory
+                // member not queued yet.
                 let pos = rng.gen_range(0..n) as u32;
+                if p.releases.iter().any(|&(_, q)| q == pos) {
+                    continue;
+                }
+                p.set_bit(pos as usize, false);
                 let r = t + rng.gen_range(0.0..1e-3);
                 let at = p.releases.partition_point(|&(q, _)| q <= r);
                 p.releases.insert(at, (r, pos));
@@ -406,7 +409,10 @@ mod tests {
                 .iter()
                 .map(|&(_, pos)| p.thresholds[pos as usize])
                 .fold(f64::INFINITY, f64::min);
-            let kept = p.lowest_queued.front().map_or(f64::INFINITY, |&(_, th)| th);
+            let kept = p
+                .lowest_queued
+                .front()
+                .map_or(f64::INFINITY, |&q| p.thresholds[q as usize]);
             assert_eq!(kept, queued, "step {step}");
         }
     }

@@ -16,6 +16,8 @@
 
 use nalgebra::DMatrix;
 
+use super::kernels::norm;
+
 use crate::network::latent::LatentNetwork;
 
 /// One group's span.
@@ -133,10 +135,6 @@ impl Spans {
             Some(_) => self.groups[g].uf_norm * spread + rounding,
         }
     }
-}
-
-fn norm(v: &[f64]) -> f64 {
-    v.iter().map(|x| x * x).sum::<f64>().sqrt()
 }
 
 /// out = Pᵀv, with Pᵀ given row-major (d_p rows of len(v)).
