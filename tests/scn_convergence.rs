@@ -275,6 +275,13 @@ fn scan_and_tree_search_give_identical_spikes() {
     assert_eq!(a.2.substeps, b.2.substeps);
     // The tree does a small fraction of the scan's voltage evaluations.
     assert!(b.2.voltage_evals * 10 < a.2.voltage_evals);
+    // Most of its root queries are answered by the plane's window, so the spikes above
+    // check the window as much as the tree.
+    assert!(
+        b.2.window_hits > b.2.substeps / 2,
+        "{} window hits",
+        b.2.window_hits
+    );
 }
 
 #[test]

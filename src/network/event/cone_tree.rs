@@ -8,7 +8,10 @@
 //! - [`Forest::collect_pair`]: every eligible neuron whose upper scaled margin at either of two
 //!   readout points reaches a lower limit, or `false` once a population exceeds its limit.
 //! - [`Forest::first_roots`]: per population, the smallest of the neurons' own crossing-bound
-//!   roots, best first over node lower bounds.
+//!   roots, best first over node lower bounds. A planar tree (positions in angle order, every
+//!   node an arc) first scans a window of positions around the readout's direction, outside
+//!   which it proves no root is below the window's reach; only when the window holds fewer
+//!   roots than the list needs does the tree search run.
 //!
 //! Node bounds are upper bounds to rounding (allowances of 1e-12 relative and the span's
 //! residual): they only prune, so every query returns what a scan over all neurons returns.
@@ -115,6 +118,20 @@ struct ReadoutTree {
     leaf_of: Vec<u32>,
     /// Smallest and largest readout norm ‖Uᵀa_i‖ of the population (excess = norm × margin).
     norm_range: (f64, f64),
+    /// A plane's positions by angle, for the root query's window (`None` off the plane).
+    arcs: Option<Arcs>,
+}
+
+/// The angles of a planar tree's positions (its nodes are arcs, its positions in angle
+/// order), and what the root query's window needs to stay a bound.
+#[derive(Debug, Clone)]
+struct Arcs {
+    /// atan2 of Pᵀu per position, ascending.
+    angle: Vec<f64>,
+    /// Smallest and largest ‖Pᵀu‖ (1 up to rounding and the span's residual).
+    unit_range: (f64, f64),
+    /// The window's half-width in positions at the mean spacing, adapted to its misses.
+    half: Cell<f64>,
 }
 
 /// A candidate query: upper scaled margins ≥ `lower`, traces at `t_rho`, stop once some
@@ -238,6 +255,7 @@ impl Forest {
                     let nr = net.readout_norms()[i as usize];
                     (lo.min(nr), hi.max(nr))
                 }),
+                arcs: None,
             };
             let len = ids.len();
             t.split(&cone_dirs, &th, &mut ids, 0, len, NONE);
@@ -274,6 +292,7 @@ impl Forest {
                 place[i as usize] = (trees.len() as u32, pos as u32);
             }
             t.ids = ids;
+            t.arcs = Arcs::of(&t);
             t.refresh_all();
             trees.push(t);
         }
@@ -665,12 +684,41 @@ struct RootScratch {
 impl ReadoutTree {
     /// [`Forest::first_roots`] over this tree from the running length `h`; returns the new h
     /// and leaves the kept roots in `sc.kept`. `DP`: the span's dimension when fixed at
-    /// compile time, 0 for any.
+    /// compile time, 0 for any. A planar tree first tries its window (see [`Window`]).
     fn roots_in<const DP: usize>(
         &self,
         cx: &RootCtx,
         sc: &mut RootScratch,
         h: f64,
+        stats: &mut EventStats,
+        exact: &mut impl FnMut(usize, f64) -> Option<f64>,
+    ) -> f64 {
+        if DP == 2 {
+            if let Some(arcs) = &self.arcs {
+                if let Some(w) = Window::of(self, arcs, cx, h) {
+                    let done =
+                        self.best_first::<DP>(cx, sc, w.reach, Seed::Window(&w), stats, exact);
+                    let hit = sc.kept.len() == cx.keep || w.reach >= h;
+                    arcs.adapt(hit);
+                    if hit {
+                        stats.window_hits += 1;
+                        return done;
+                    }
+                    stats.window_misses += 1;
+                }
+            }
+        }
+        self.best_first::<DP>(cx, sc, h, Seed::Root, stats, exact)
+    }
+
+    /// Best-first search of the own roots below `h`, from the root node or over a window's
+    /// ranges only (then valid below `h` = the window's reach).
+    fn best_first<const DP: usize>(
+        &self,
+        cx: &RootCtx,
+        sc: &mut RootScratch,
+        h: f64,
+        seed: Seed,
         stats: &mut EventStats,
         exact: &mut impl FnMut(usize, f64) -> Option<f64>,
     ) -> f64 {
@@ -703,10 +751,6 @@ impl ReadoutTree {
         frontier.clear();
         blocks.clear();
         runs.clear();
-        // The smallest key offered since the last pop waits in `queued` instead of the heap:
-        // a descent's best child is usually taken next, and then costs no heap step. Keys are
-        // distinct, so the order of expansion is the heap's.
-        let mut queued = Some(heap_key(self.node_root::<DP>(0, cx, h), 0));
         let offer = |queued: &mut Option<u64>, frontier: &mut BinaryHeap<Reverse<u64>>, k: u64| {
             match queued {
                 Some(n) if *n <= k => frontier.push(Reverse(k)),
@@ -717,6 +761,44 @@ impl ReadoutTree {
                 None => *queued = Some(k),
             }
         };
+        // A run of positions lo..hi (at most `LEAF_SIZE_WIDE`), offered if any bound is
+        // below the cut.
+        let open_run = |lo: u32,
+                        hi: u32,
+                        c: f64,
+                        queued: &mut Option<u64>,
+                        frontier: &mut BinaryHeap<Reverse<u64>>,
+                        runs: &mut Vec<[u32; 4]>,
+                        blocks: &mut Vec<f64>| {
+            let len = hi - lo;
+            let mut lbs = [f64::INFINITY; LEAF_SIZE_WIDE];
+            self.leaf_roots::<DP>(lo as usize, hi as usize, cx, c, &mut lbs);
+            let first = min_lane(&lbs[..len as usize]);
+            if lbs[first] < c {
+                let run = runs.len() as u32;
+                runs.push([lo, first as u32, len, blocks.len() as u32]);
+                blocks.extend_from_slice(&lbs[..len as usize]);
+                offer(queued, frontier, heap_key(lbs[first], run | RUN));
+            }
+        };
+        // The smallest key offered since the last pop waits in `queued` instead of the heap:
+        // a descent's best child is usually taken next, and then costs no heap step. Keys are
+        // distinct, so the order of expansion is the heap's.
+        let mut queued = None;
+        match seed {
+            Seed::Root => queued = Some(heap_key(self.node_root::<DP>(0, cx, h), 0)),
+            Seed::Window(w) => {
+                for &(lo, hi) in &w.ranges[..w.len] {
+                    let mut a = lo;
+                    while a < hi {
+                        let b = hi.min(a + LEAF_SIZE_WIDE as u32);
+                        stats.tree_nodes += 1;
+                        open_run(a, b, h, &mut queued, frontier, runs, blocks);
+                        a = b;
+                    }
+                }
+            }
+        }
         loop {
             let key = match queued.take() {
                 Some(k) => match frontier.peek_mut() {
@@ -759,16 +841,7 @@ impl ReadoutTree {
             stats.tree_nodes += 1;
             let nd = &self.nodes[code as usize];
             if nd.left == NONE {
-                let len = nd.hi - nd.lo;
-                let mut lbs = [f64::INFINITY; LEAF_SIZE_WIDE];
-                self.leaf_roots::<DP>(nd.lo as usize, nd.hi as usize, cx, c, &mut lbs);
-                let first = min_lane(&lbs[..len as usize]);
-                if lbs[first] < c {
-                    let run = runs.len() as u32;
-                    runs.push([nd.lo, first as u32, len, blocks.len() as u32]);
-                    blocks.extend_from_slice(&lbs[..len as usize]);
-                    offer(&mut queued, frontier, heap_key(lbs[first], run | RUN));
-                }
+                open_run(nd.lo, nd.hi, c, &mut queued, frontier, runs, blocks);
             } else {
                 for child in [nd.left, nd.right] {
                     let lb = self.node_root::<DP>(child as usize, cx, c);
@@ -778,11 +851,196 @@ impl ReadoutTree {
                 }
             }
         }
-        if kept.len() == keep {
-            h.min(f64::from_bits(kept.peek().expect("full").0))
+        cut(kept)
+    }
+}
+
+/// Where [`ReadoutTree::best_first`] starts.
+#[derive(Clone, Copy)]
+enum Seed<'a> {
+    Root,
+    Window(&'a Window),
+}
+
+/// How far past the last full list's length a window reaches: a longer reach misses less
+/// often but scans a wider window.
+/// The window's first half-width, in positions at the mean spacing.
+const WINDOW_HALF: f64 = 64.0;
+/// A window wider than this many positions is left to the tree.
+const WINDOW_MAX: u32 = 256;
+
+/// The root query's window on a plane: position ranges (at most four, disjoint, ascending)
+/// outside which no neuron's own root is below `reach`.
+///
+/// Over [0, T] each lane bound of [`ReadoutTree::leaf_roots`] (an upper bound of a neuron's
+/// own crossing bound) is at most max(uᵀz̃, uᵀ(z̃ + Tṽ)) − a: the readout part is linear in
+/// τ, θ ≥ the tree's θ_min, the trace lowers the margin and raises the slope by at most
+/// λ·decay·max trace, and the curvature is at most ‖ã‖·max‖u‖ plus its allowances. So a
+/// neuron can only reach threshold by T if uᵀy ≥ a for y = z̃ or y = z̃ + Tṽ, which on a
+/// plane is an arc of half-width arccos(a/(‖u‖‖y‖)) about y's angle (widened against
+/// rounding). With T a little past the last query's length, the window is a few dozen
+/// positions where the tree descends log₂(n/16) levels twice; when it keeps fewer roots than
+/// the list needs, the tree runs after all.
+struct Window {
+    reach: f64,
+    ranges: [(u32, u32); 4],
+    len: usize,
+}
+
+impl Window {
+    fn of(tree: &ReadoutTree, arcs: &Arcs, cx: &RootCtx, h: f64) -> Option<Window> {
+        let root = &tree.nodes[0];
+        let (near, far, accel) = (cx.near, cx.far, cx.accel);
+        // The reach: when ‖z̃ + Tṽ‖ grows to θ_min/cos W, W the half-width of WINDOW_HALF
+        // positions at the mean spacing.
+        let half_w = (std::f64::consts::TAU * arcs.half.get() / tree.ids.len() as f64).min(1.0);
+        let rho = root.theta_min / half_w.cos();
+        let (zz, zv, vv) = (
+            near.zp[0] * near.zp[0] + near.zp[1] * near.zp[1],
+            near.zp[0] * far.zp[0] + near.zp[1] * far.zp[1],
+            far.zp[0] * far.zp[0] + far.zp[1] * far.zp[1],
+        );
+        let disc = zv * zv - vv * (zz - rho * rho);
+        // Within 1/λ a trace lowers its neuron's bound more than its decay raises it.
+        let longest = h.min(tree.trace_reach);
+        let reach = if vv > 0.0 && disc >= 0.0 {
+            longest.min((-zv + disc.sqrt()) / vv)
+        } else if zz <= rho * rho {
+            longest
         } else {
-            h
+            0.0
+        };
+        if reach.is_nan() || reach <= 0.0 || root.theta_min == f64::INFINITY {
+            return None;
         }
+        let (u_lo, u_hi) = arcs.unit_range;
+        let n = cx.norms;
+        let m_allow = 1e-12 * n.0 + near.slack + cx.q.slack;
+        let s_allow = 1e-12 * n.1 + far.slack;
+        let curv = (accel.zpn * u_hi + 1e-12 * n.2 + accel.slack + cx.drift).max(0.0);
+        let terms = [
+            root.theta_min,
+            m_allow,
+            reach * s_allow,
+            0.5 * curv * reach * reach,
+        ];
+        let a = terms[0] - terms[1] - terms[2] - terms[3];
+        // Rounding of a and of each uᵀy the lanes compute.
+        let a = a - 1e-12 * (terms.iter().map(|v| v.abs()).sum::<f64>() + near.zpn + far.zpn);
+        let mut w = Window {
+            reach,
+            ranges: [(0, 0); 4],
+            len: 0,
+        };
+        for y in [
+            [near.zp[0], near.zp[1]],
+            [
+                near.zp[0] + reach * far.zp[0],
+                near.zp[1] + reach * far.zp[1],
+            ],
+        ] {
+            let ny = y[0].hypot(y[1]);
+            let unit = if a >= 0.0 { u_hi } else { u_lo };
+            let cos_w = a / (ny * unit) - 1e-12;
+            if cos_w.is_nan() || cos_w <= -1.0 {
+                // Half the plane or more, or no direction: the tree does better.
+                return None;
+            }
+            if cos_w >= 1.0 {
+                continue;
+            }
+            let half = cos_w.acos() + 1e-9;
+            w.add_arc(&arcs.angle, y[1].atan2(y[0]), half)?;
+        }
+        let total: u32 = w.ranges[..w.len].iter().map(|&(lo, hi)| hi - lo).sum();
+        (total <= WINDOW_MAX).then_some(w)
+    }
+
+    /// Adds the positions with angle in [φ − w, φ + w] (about the circle), merging ranges;
+    /// `None` if they take more than four.
+    fn add_arc(&mut self, angle: &[f64], phi: f64, half: f64) -> Option<()> {
+        use std::f64::consts::PI;
+        let n = angle.len() as u32;
+        let (lo, hi) = (phi - half, phi + half);
+        let index = |x: f64| angle.partition_point(|&v| v < x) as u32;
+        let above = |x: f64| angle.partition_point(|&v| v <= x) as u32;
+        let mut add = |a: u32, b: u32| -> Option<()> {
+            if a < b {
+                self.insert(a, b)?;
+            }
+            Some(())
+        };
+        if hi - lo >= 2.0 * PI {
+            return add(0, n);
+        }
+        if lo < -PI {
+            add(index(lo + 2.0 * PI), n)?;
+            add(0, above(hi))
+        } else if hi > PI {
+            add(index(lo), n)?;
+            add(0, above(hi - 2.0 * PI))
+        } else {
+            add(index(lo), above(hi))
+        }
+    }
+
+    fn insert(&mut self, a: u32, b: u32) -> Option<()> {
+        let (mut a, mut b) = (a, b);
+        // Merge with every range it touches, keep the rest.
+        let mut kept = [(0, 0); 4];
+        let mut k = 0;
+        for &(lo, hi) in &self.ranges[..self.len] {
+            if hi < a || lo > b {
+                kept[k] = (lo, hi);
+                k += 1;
+            } else {
+                a = a.min(lo);
+                b = b.max(hi);
+            }
+        }
+        if k == 4 {
+            return None;
+        }
+        kept[k] = (a, b);
+        k += 1;
+        kept[..k].sort_unstable();
+        self.ranges = kept;
+        self.len = k;
+        Some(())
+    }
+}
+
+impl Arcs {
+    /// The arcs of a planar tree whose positions are in angle order, else `None`.
+    fn of(tree: &ReadoutTree) -> Option<Arcs> {
+        let n = tree.ids.len();
+        if tree.dp != 2 || n <= 2 * LEAF_SIZE {
+            return None;
+        }
+        let (x, y) = tree.span_dirs.split_at(n);
+        let angle: Vec<f64> = (0..n).map(|p| y[p].atan2(x[p])).collect();
+        if angle.windows(2).any(|w| w[0].is_nan() || w[0] > w[1]) {
+            return None;
+        }
+        let norms = (0..n).map(|p| x[p].hypot(y[p]));
+        let unit_range = norms.fold((f64::INFINITY, 0.0f64), |(lo, hi), v| {
+            (lo.min(v), hi.max(v))
+        });
+        // Widened against the rounding of the norms themselves.
+        let unit_range = (unit_range.0 * (1.0 - 1e-12), unit_range.1 * (1.0 + 1e-12));
+        Some(Arcs {
+            angle,
+            unit_range,
+            half: Cell::new(WINDOW_HALF),
+        })
+    }
+
+    /// Narrows the window a little after a hit, widens it after a miss: about one miss in
+    /// fifty at the balance.
+    fn adapt(&self, hit: bool) {
+        let f = if hit { 0.995 } else { 1.245 };
+        self.half
+            .set((self.half.get() * f).clamp(4.0, WINDOW_MAX as f64));
     }
 }
 
@@ -894,6 +1152,13 @@ impl ReadoutTree {
                 part.select_nth_unstable_by(mid, |&a, &b| {
                     th[a as usize].total_cmp(&th[b as usize]).then(a.cmp(&b))
                 });
+            } else if d == 2 {
+                // A plane: positions in the order of their angle, every node an arc, so
+                // an arc of directions is a range of positions.
+                if parent == NONE {
+                    let angle = |i: u32| unit[i as usize * 2 + 1].atan2(unit[i as usize * 2]);
+                    part.sort_by(|&a, &b| angle(a).total_cmp(&angle(b)).then(a.cmp(&b)));
+                }
             } else {
                 part.select_nth_unstable_by(mid, |&a, &b| {
                     unit[a as usize * d + axis].total_cmp(&unit[b as usize * d + axis])
@@ -1294,4 +1559,108 @@ fn dot_in<const D: usize>(u: &[f64], v: &[f64]) -> f64 {
         .iter()
         .zip(&v[1..])
         .fold(u[0] * v[0], |s, (a, b)| s + a * b)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::kernels;
+    use super::*;
+    use crate::network::bench::standard_network;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    fn random_vec(rng: &mut ChaCha8Rng, d: usize, norm: f64) -> Vec<f64> {
+        let v: Vec<f64> = (0..d).map(|_| rng.gen_range(-1.0..1.0)).collect();
+        let n = v.iter().map(|x| x * x).sum::<f64>().sqrt();
+        v.iter().map(|x| x * norm / n).collect()
+    }
+
+    /// A planar tree's window leaves out only positions whose lane bound (a lower bound of
+    /// the own root) is at or past the window's reach, over random readout points near
+    /// threshold, velocities, accelerations, drifts, traces, refractory flags and widths.
+    #[test]
+    fn window_leaves_out_only_positions_that_cannot_cross_by_its_reach() {
+        let net = standard_network(1600, 2).unwrap().network;
+        let n = net.neurons();
+        let spans = Spans::new(&net, &vec![false; n]);
+        let mut forest = Forest::build(&net, &spans);
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let t = 0.05;
+        for i in 0..n {
+            if rng.gen_bool(0.5) {
+                let rho = rng.gen_range(0.0..1e3) * (rng.gen_range(-10.0..0.0f64)).exp();
+                forest.on_spike(i, rho, t - rng.gen_range(0.0..0.05), rng.gen_bool(0.9));
+            }
+        }
+        let tree = &forest.trees[0];
+        let arcs = tree.arcs.as_ref().expect("a planar tree of 1600");
+        let theta = tree.theta_fixed[0];
+        let d = tree.d;
+        let (mut windows, mut inside_early, mut outside) = (0, 0, 0);
+        let (mut near, mut far, mut accel) = Default::default();
+        for _ in 0..3000 {
+            let (zn, vn, an) = (
+                theta * rng.gen_range(0.8..1.1),
+                theta / 1e-4 * 10f64.powf(rng.gen_range(-4.0..0.5)),
+                theta / 1e-5 * rng.gen_range(0.0..1.0),
+            );
+            let z = random_vec(&mut rng, d, zn);
+            let v = random_vec(&mut rng, d, vn);
+            let a = random_vec(&mut rng, d, an);
+            let drift = rng.gen_range(0.0..1.0) * theta / 1e-5;
+            let norms = (kernels::norm(&z), kernels::norm(&v), kernels::norm(&a));
+            Projected::fill(&mut near, tree, &z, norms.0);
+            Projected::fill(&mut far, tree, &v, norms.1);
+            Projected::fill(&mut accel, tree, &a, norms.2);
+            let q = RootQuery {
+                horizon: 1.0,
+                accel: &a,
+                norms,
+                drifts: &[drift],
+                slack: 0.0,
+                t_rho: t,
+                limits: &[1],
+                proofs: false,
+            };
+            let cx = RootCtx {
+                near: &near,
+                far: &far,
+                accel: &accel,
+                norms,
+                decay: tree.decay(t),
+                q: &q,
+                drift,
+                keep: 2,
+            };
+            arcs.half.set(rng.gen_range(4.0..120.0));
+            let Some(w) = Window::of(tree, arcs, &cx, q.horizon) else {
+                continue;
+            };
+            windows += 1;
+            let inside = |p: u32| w.ranges[..w.len].iter().any(|&(lo, hi)| lo <= p && p < hi);
+            let mut lbs = [f64::INFINITY; LEAF_SIZE_WIDE];
+            for lo in (0..n).step_by(LEAF_SIZE_WIDE) {
+                let hi = n.min(lo + LEAF_SIZE_WIDE);
+                tree.leaf_roots::<2>(lo, hi, &cx, f64::INFINITY, &mut lbs);
+                for (j, &lb) in lbs[..hi - lo].iter().enumerate() {
+                    let p = (lo + j) as u32;
+                    if inside(p) {
+                        inside_early += (lb < w.reach) as usize;
+                    } else {
+                        outside += 1;
+                        assert!(
+                            lb >= w.reach,
+                            "position {p}: bound {lb} < reach {}",
+                            w.reach
+                        );
+                    }
+                }
+            }
+        }
+        println!("{windows} windows, {inside_early} early inside, {outside} left out");
+        // The windows are narrow and meet crossings, so the check is not empty.
+        assert!(windows > 1000, "{windows} windows");
+        assert!(inside_early > 1000, "{inside_early} early positions inside");
+        assert!(outside > 100 * windows, "{outside} positions left out");
+    }
 }

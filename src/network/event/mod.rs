@@ -63,6 +63,12 @@
 //! directions (the index, in `cone_tree`), with threshold and self-reset-trace bounds per
 //! node, so the roots, the leading margin and the candidates cost O(d log N) plus the
 //! neurons actually near threshold. Both give the same spikes and substeps (tested).
+//! On a plane the tree's root query first tries a window: the positions (in angle order)
+//! within an arc about z̃ and z̃ + Tṽ, for T when ‖z̃ + Tṽ‖ reaches θ_min/cos W, hold every
+//! neuron that can cross by T; W adapts to about one miss in fifty. In `bench scn` at
+//! N = 1 600 it answers 98 % of the queries from about 100 positions, where the tree descended
+//! seven levels twice (−30 % CPU); past a few thousand neurons the window outgrows its cap of
+//! 256 positions and the tree answers.
 //! The node bounds count only neurons that may fire now: a spike that starts a refractory
 //! period, its end (popped at the first substep or instant at or after it) and silencing
 //! update the tree's flags, so a pool whose low-threshold units are refractory is searched
@@ -185,8 +191,12 @@ pub struct EventStats {
     pub voltage_evals: u64,
     /// Bisection nodes visited while locating spikes.
     pub root_iters: u64,
-    /// Tree nodes visited.
+    /// Tree nodes visited (and window runs scanned).
     pub tree_nodes: u64,
+    /// Root queries of a planar tree answered by its window alone.
+    pub window_hits: u64,
+    /// Root queries on a plane whose window kept too few roots, so the tree ran after all.
+    pub window_misses: u64,
     /// Substeps whose candidates were resolved by second-order advancement (few candidates).
     pub refined_substeps: u64,
     /// Substeps resolved by bisection over the tree (many candidates).
