@@ -694,7 +694,7 @@ impl ReadoutTree {
         exact: &mut impl FnMut(usize, f64) -> Option<f64>,
     ) -> f64 {
         if DP == 2 {
-            if let Some(arcs) = &self.arcs {
+            if let Some(arcs) = self.arcs.as_ref().filter(|a| a.worth_trying()) {
                 if let Some(w) = Window::of(self, arcs, cx, h) {
                     let done =
                         self.best_first::<DP>(cx, sc, w.reach, Seed::Window(&w), stats, exact);
@@ -747,65 +747,36 @@ impl ReadoutTree {
         // is kept as the lanes computed it, and the heap holds the run once, keyed by its
         // next position's bound (the smallest not taken), so a leaf costs one heap entry plus
         // one per exact root, and no position is sorted or copied one by one.
-        const RUN: u32 = 1 << 31;
         frontier.clear();
         blocks.clear();
         runs.clear();
-        let offer = |queued: &mut Option<u64>, frontier: &mut BinaryHeap<Reverse<u64>>, k: u64| {
-            match queued {
-                Some(n) if *n <= k => frontier.push(Reverse(k)),
-                Some(n) => {
-                    frontier.push(Reverse(*n));
-                    *n = k;
-                }
-                None => *queued = Some(k),
-            }
+        let mut fr = Frontier {
+            queued: None,
+            heap: frontier,
+            runs,
+            blocks,
         };
-        // A run of positions lo..hi (at most `LEAF_SIZE_WIDE`), offered if any bound is
-        // below the cut.
-        let open_run = |lo: u32,
-                        hi: u32,
-                        c: f64,
-                        queued: &mut Option<u64>,
-                        frontier: &mut BinaryHeap<Reverse<u64>>,
-                        runs: &mut Vec<[u32; 4]>,
-                        blocks: &mut Vec<f64>| {
-            let len = hi - lo;
-            let mut lbs = [f64::INFINITY; LEAF_SIZE_WIDE];
-            self.leaf_roots::<DP>(lo as usize, hi as usize, cx, c, &mut lbs);
-            let first = min_lane(&lbs[..len as usize]);
-            if lbs[first] < c {
-                let run = runs.len() as u32;
-                runs.push([lo, first as u32, len, blocks.len() as u32]);
-                blocks.extend_from_slice(&lbs[..len as usize]);
-                offer(queued, frontier, heap_key(lbs[first], run | RUN));
-            }
-        };
-        // The smallest key offered since the last pop waits in `queued` instead of the heap:
-        // a descent's best child is usually taken next, and then costs no heap step. Keys are
-        // distinct, so the order of expansion is the heap's.
-        let mut queued = None;
         match seed {
-            Seed::Root => queued = Some(heap_key(self.node_root::<DP>(0, cx, h), 0)),
+            Seed::Root => fr.queued = Some(heap_key(self.node_root::<DP>(0, cx, h), 0)),
             Seed::Window(w) => {
                 for &(lo, hi) in &w.ranges[..w.len] {
                     let mut a = lo;
                     while a < hi {
                         let b = hi.min(a + LEAF_SIZE_WIDE as u32);
                         stats.tree_nodes += 1;
-                        open_run(a, b, h, &mut queued, frontier, runs, blocks);
+                        fr.open_run::<DP>(self, a, b, cx, h);
                         a = b;
                     }
                 }
             }
         }
         loop {
-            let key = match queued.take() {
-                Some(k) => match frontier.peek_mut() {
+            let key = match fr.queued.take() {
+                Some(k) => match fr.heap.peek_mut() {
                     Some(mut top) if top.0 < k => std::mem::replace(&mut *top, Reverse(k)).0,
                     _ => k,
                 },
-                None => match frontier.pop() {
+                None => match fr.heap.pop() {
                     Some(Reverse(k)) => k,
                     None => break,
                 },
@@ -817,14 +788,15 @@ impl ReadoutTree {
             let code = key as u32;
             if code & RUN != 0 {
                 let run = (code & !RUN) as usize;
-                let [lo, lane, len, at] = runs[run];
+                let [lo, lane, len, at] = fr.runs[run];
                 let pos = (lo + lane) as usize;
-                let block = &mut blocks[at as usize..(at + len) as usize];
+                let block = &mut fr.blocks[at as usize..(at + len) as usize];
                 block[lane as usize] = f64::INFINITY;
                 let next = min_lane(block);
                 if block[next] < f64::INFINITY {
-                    runs[run][1] = next as u32;
-                    offer(&mut queued, frontier, heap_key(block[next], code));
+                    let key = heap_key(block[next], code);
+                    fr.runs[run][1] = next as u32;
+                    fr.offer(key);
                 }
                 stats.voltage_evals += 1;
                 let id = self.ids[pos];
@@ -841,17 +813,69 @@ impl ReadoutTree {
             stats.tree_nodes += 1;
             let nd = &self.nodes[code as usize];
             if nd.left == NONE {
-                open_run(nd.lo, nd.hi, c, &mut queued, frontier, runs, blocks);
+                fr.open_run::<DP>(self, nd.lo, nd.hi, cx, c);
             } else {
                 for child in [nd.left, nd.right] {
                     let lb = self.node_root::<DP>(child as usize, cx, c);
                     if lb < c {
-                        offer(&mut queued, frontier, heap_key(lb, child));
+                        fr.offer(heap_key(lb, child));
                     }
                 }
             }
         }
         cut(kept)
+    }
+}
+
+/// A leaf run's code has the top bit set (nodes have it clear).
+const RUN: u32 = 1 << 31;
+
+/// The open ends of a [`ReadoutTree::best_first`] search: the heap of keys, the smallest key
+/// offered since the last pop (`queued`: a descent's best child is usually taken next, and
+/// then costs no heap step; keys are distinct, so the order of expansion is the heap's), and
+/// the leaf runs with their blocks of lane bounds.
+struct Frontier<'s> {
+    queued: Option<u64>,
+    heap: &'s mut BinaryHeap<Reverse<u64>>,
+    runs: &'s mut Vec<[u32; 4]>,
+    blocks: &'s mut Vec<f64>,
+}
+
+impl Frontier<'_> {
+    #[inline(always)]
+    fn offer(&mut self, k: u64) {
+        match &mut self.queued {
+            Some(n) if *n <= k => self.heap.push(Reverse(k)),
+            Some(n) => {
+                self.heap.push(Reverse(*n));
+                *n = k;
+            }
+            None => self.queued = Some(k),
+        }
+    }
+
+    /// Positions lo..hi (at most `LEAF_SIZE_WIDE`) as one run, offered if any lane bound
+    /// is below the cut `c`.
+    #[inline(always)]
+    fn open_run<const DP: usize>(
+        &mut self,
+        tree: &ReadoutTree,
+        lo: u32,
+        hi: u32,
+        cx: &RootCtx,
+        c: f64,
+    ) {
+        let len = hi - lo;
+        let mut lbs = [f64::INFINITY; LEAF_SIZE_WIDE];
+        tree.leaf_roots::<DP>(lo as usize, hi as usize, cx, c, &mut lbs);
+        let first = min_lane(&lbs[..len as usize]);
+        if lbs[first] < c {
+            let run = self.runs.len() as u32;
+            self.runs
+                .push([lo, first as u32, len, self.blocks.len() as u32]);
+            self.blocks.extend_from_slice(&lbs[..len as usize]);
+            self.offer(heap_key(lbs[first], run | RUN));
+        }
     }
 }
 
@@ -866,6 +890,11 @@ enum Seed<'a> {
 /// often but scans a wider window.
 /// The window's first half-width, in positions at the mean spacing.
 const WINDOW_HALF: f64 = 64.0;
+/// Planar trees larger than this keep no window. In `bench scn` the next two spikers lie
+/// about 100 positions out at n = 1 600 but 440 at 10 000 and 1 000 at 100 000 (the reset
+/// traces of the nearer ones hold them back), past [`WINDOW_MAX`], and a window of 1 024
+/// positions only matched the tree at 10 000.
+const WINDOW_TREE_MAX: usize = 4096;
 /// A window wider than this many positions is left to the tree.
 const WINDOW_MAX: u32 = 256;
 
@@ -953,7 +982,12 @@ impl Window {
             w.add_arc(&arcs.angle, y[1].atan2(y[0]), half)?;
         }
         let total: u32 = w.ranges[..w.len].iter().map(|&(lo, hi)| hi - lo).sum();
-        (total <= WINDOW_MAX).then_some(w)
+        if total > WINDOW_MAX {
+            // As good as a miss: the tree answers, and the width grows toward giving up.
+            arcs.adapt(false);
+            return None;
+        }
+        Some(w)
     }
 
     /// Adds the positions with angle in [φ − w, φ + w] (about the circle), merging ranges;
@@ -1014,7 +1048,7 @@ impl Arcs {
     /// The arcs of a planar tree whose positions are in angle order, else `None`.
     fn of(tree: &ReadoutTree) -> Option<Arcs> {
         let n = tree.ids.len();
-        if tree.dp != 2 || n <= 2 * LEAF_SIZE {
+        if tree.dp != 2 || n <= 2 * LEAF_SIZE || n > WINDOW_TREE_MAX {
             return None;
         }
         let (x, y) = tree.span_dirs.split_at(n);
@@ -1041,6 +1075,18 @@ impl Arcs {
         let f = if hit { 0.995 } else { 1.245 };
         self.half
             .set((self.half.get() * f).clamp(4.0, WINDOW_MAX as f64));
+    }
+
+    /// Whether the window is narrow enough to beat the tree; a window too wide for its cap
+    /// (large n: the next spikers lie further out in positions) narrows a little at each
+    /// query it sits out, so it is tried again about once in 45.
+    fn worth_trying(&self) -> bool {
+        let half = self.half.get();
+        if 2.0 * half <= WINDOW_MAX as f64 {
+            return true;
+        }
+        self.half.set(half * 0.995);
+        false
     }
 }
 
@@ -1157,7 +1203,7 @@ impl ReadoutTree {
                 // an arc of directions is a range of positions.
                 if parent == NONE {
                     let angle = |i: u32| unit[i as usize * 2 + 1].atan2(unit[i as usize * 2]);
-                    part.sort_by(|&a, &b| angle(a).total_cmp(&angle(b)).then(a.cmp(&b)));
+                    part.sort_unstable_by(|&a, &b| angle(a).total_cmp(&angle(b)).then(a.cmp(&b)));
                 }
             } else {
                 part.select_nth_unstable_by(mid, |&a, &b| {
