@@ -693,7 +693,9 @@ impl ReadoutTree {
         stats: &mut EventStats,
         exact: &mut impl FnMut(usize, f64) -> Option<f64>,
     ) -> f64 {
-        if DP == 2 {
+        let root_lb = self.node_root::<DP>(0, cx, h);
+        // A tree that cannot fire by h (a quiet population) is dismissed at its root.
+        if DP == 2 && root_lb < h {
             if let Some(arcs) = self.arcs.as_ref().filter(|a| a.worth_trying()) {
                 if let Some(w) = Window::of(self, arcs, cx, h) {
                     let done =
@@ -708,7 +710,7 @@ impl ReadoutTree {
                 }
             }
         }
-        self.best_first::<DP>(cx, sc, h, Seed::Root, stats, exact)
+        self.best_first::<DP>(cx, sc, h, Seed::Root(root_lb), stats, exact)
     }
 
     /// Best-first search of the own roots below `h`, from the root node or over a window's
@@ -757,7 +759,7 @@ impl ReadoutTree {
             blocks,
         };
         match seed {
-            Seed::Root => fr.queued = Some(heap_key(self.node_root::<DP>(0, cx, h), 0)),
+            Seed::Root(lb) => fr.queued = Some(heap_key(lb, 0)),
             Seed::Window(w) => {
                 for &(lo, hi) in &w.ranges[..w.len] {
                     let mut a = lo;
@@ -882,7 +884,8 @@ impl Frontier<'_> {
 /// Where [`ReadoutTree::best_first`] starts.
 #[derive(Clone, Copy)]
 enum Seed<'a> {
-    Root,
+    /// The root node, with its bound.
+    Root(f64),
     Window(&'a Window),
 }
 
