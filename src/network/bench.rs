@@ -80,8 +80,11 @@ pub struct BenchResult {
     pub substeps: u64,
     pub voltage_evals: u64,
     pub root_iters: u64,
-    /// Cone-tree nodes visited (event mode with the tree search; 0 otherwise).
+    /// Cone-tree nodes visited and window runs scanned (event mode with the tree search; 0
+    /// otherwise).
     pub tree_nodes: u64,
+    /// Root queries answered by a planar tree's window (event mode with the tree search).
+    pub window_hits: u64,
     pub search: Option<CandidateSearch>,
 }
 
@@ -219,6 +222,7 @@ pub fn run_scn_bench(spec: &BenchSpec) -> Result<BenchResult> {
                 st.voltage_evals,
                 st.root_iters,
                 st.tree_nodes,
+                st.window_hits,
             ];
             (wall, c, "event", None, Some(spec.search))
         }
@@ -237,11 +241,11 @@ pub fn run_scn_bench(spec: &BenchSpec) -> Result<BenchResult> {
             let mut sim = ClockedSim::new(net.network, net.z0, dt_s)?;
             let wall = sample_readout(&mut sim, net.b, samples, layout.k, &mut rec, &mut xhat)?;
             let st = sim.stats();
-            let c = [st.spikes, st.steps, st.steps, st.voltage_evals, 0, 0];
+            let c = [st.spikes, st.steps, st.steps, st.voltage_evals, 0, 0, 0];
             (wall, c, "clocked", Some(dt_s), None)
         }
     };
-    let [spikes, events, substeps, voltage_evals, root_iters, tree_nodes] = c;
+    let [spikes, events, substeps, voltage_evals, root_iters, tree_nodes, window_hits] = c;
 
     let x = exact_target(samples, SAMPLE_DT_S);
     let rel = rel_rmse(&xhat, &x, SAMPLE_DT_S, spec.duration_s / 10.0);
@@ -261,6 +265,7 @@ pub fn run_scn_bench(spec: &BenchSpec) -> Result<BenchResult> {
         voltage_evals,
         root_iters,
         tree_nodes,
+        window_hits,
         search,
     })
 }
