@@ -694,7 +694,8 @@ impl ReadoutTree {
         exact: &mut impl FnMut(usize, f64) -> Option<f64>,
     ) -> f64 {
         let root_lb = self.node_root::<DP>(0, cx, h);
-        // A tree that cannot fire by h (a quiet population) is dismissed at its root.
+        // The root's bound first: a tree that cannot fire by h (a quiet population) is
+        // dismissed by it alone, without a window.
         if DP == 2 && root_lb < h {
             if let Some(arcs) = self.arcs.as_ref().filter(|a| a.worth_trying()) {
                 if let Some(w) = Window::of(self, arcs, cx, h) {
@@ -923,8 +924,8 @@ impl Window {
     fn of(tree: &ReadoutTree, arcs: &Arcs, cx: &RootCtx, h: f64) -> Option<Window> {
         let root = &tree.nodes[0];
         let (near, far, accel) = (cx.near, cx.far, cx.accel);
-        // The reach: when ‖z̃ + Tṽ‖ grows to θ_min/cos W, W the half-width of WINDOW_HALF
-        // positions at the mean spacing.
+        // The reach: when ‖z̃ + Tṽ‖ grows to θ_min/cos W, W the angle of `half` positions at
+        // the mean spacing.
         let half_w = (std::f64::consts::TAU * arcs.half.get() / tree.ids.len() as f64).min(1.0);
         let rho = root.theta_min / half_w.cos();
         let (zz, zv, vv) = (
@@ -957,8 +958,9 @@ impl Window {
             0.5 * curv * reach * reach,
         ];
         let a = terms[0] - terms[1] - terms[2] - terms[3];
-        // Rounding of a and of each uᵀy the lanes compute.
-        let a = a - 1e-12 * (terms.iter().map(|v| v.abs()).sum::<f64>() + near.zpn + far.zpn);
+        // Rounding of a, and of y and its angle.
+        let a =
+            a - 1e-12 * (terms.iter().map(|v| v.abs()).sum::<f64>() + near.zpn + reach * far.zpn);
         let mut w = Window {
             reach,
             ranges: [(0, 0); 4],

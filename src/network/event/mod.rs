@@ -66,9 +66,9 @@
 //! On a plane the tree's root query first tries a window: the positions (in angle order)
 //! within an arc about z̃ and z̃ + Tṽ, for T when ‖z̃ + Tṽ‖ reaches θ_min/cos W, hold every
 //! neuron that can cross by T; W adapts to about one miss in fifty. In `bench scn` at
-//! N = 1 600 it answers 98 % of the queries from about 100 positions, where the tree descended
-//! seven levels twice (−30 % CPU); past a few thousand neurons the window outgrows its cap of
-//! 256 positions and the tree answers.
+//! N = 1 600 it answers 98 % of the queries it is tried on from about 100 positions, where
+//! the tree descended seven levels twice (−30 % CPU); past a few thousand neurons the window
+//! outgrows its cap of 256 positions and the tree answers.
 //! The node bounds count only neurons that may fire now: a spike that starts a refractory
 //! period, its end (popped at the first substep or instant at or after it) and silencing
 //! update the tree's flags, so a pool whose low-threshold units are refractory is searched
