@@ -285,6 +285,38 @@ fn scan_and_tree_search_give_identical_spikes() {
 }
 
 #[test]
+fn wide_windows_seed_the_tree_and_keep_the_scans_spikes() {
+    // N = 10 000 in 2-D: the window holds several hundred positions, so it seeds the tree's
+    // search with the nodes that make up its ranges (past its lane cap of 256).
+    let (n, seed, t) = (10_000, 2, 0.06);
+    let net = standard_network(n, seed).unwrap();
+    let mut runs = Vec::new();
+    for search in [CandidateSearch::Scan, CandidateSearch::Tree] {
+        let opts = EventOptions {
+            search,
+            ..EventOptions::default()
+        };
+        let mut sim = EventSim::new(net.network.clone(), net.z0.clone(), opts).unwrap();
+        sim.set_input(net.b.clone()).unwrap();
+        let mut rec = SpikeRecorder::new();
+        sim.advance(t, Some(&mut rec)).unwrap();
+        println!("{search:?}: {:?}", sim.stats());
+        runs.push((rec, sim.z().clone(), sim.stats()));
+    }
+    let (a, b) = (&runs[0], &runs[1]);
+    assert!(a.0.total() > 500, "{} spikes", a.0.total());
+    assert_eq!(a.0.neurons(), b.0.neurons());
+    assert_eq!(a.0.times_s(), b.0.times_s());
+    assert_eq!(a.1, b.1);
+    assert_eq!(a.2.substeps, b.2.substeps);
+    assert!(
+        b.2.window_hits > b.2.substeps / 2,
+        "{} window hits",
+        b.2.window_hits
+    );
+}
+
+#[test]
 fn benchmark_error_falls_as_one_over_n() {
     let sizes = [100usize, 400, 1600];
     let errs: Vec<f64> = sizes

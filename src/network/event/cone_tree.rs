@@ -9,9 +9,10 @@
 //!   readout points reaches a lower limit, or `false` once a population exceeds its limit.
 //! - [`Forest::first_roots`]: per population, the smallest of the neurons' own crossing-bound
 //!   roots, best first over node lower bounds. A planar tree (positions in angle order, every
-//!   node an arc) first scans a window of positions around the readout's direction, outside
-//!   which it proves no root is below the window's reach; only when the window holds fewer
-//!   roots than the list needs does the tree search run.
+//!   node an arc) first takes a window of positions around the readout's direction, outside
+//!   which it proves no root is below the window's reach, and searches only it (its lanes,
+//!   or its nodes when wide); only when the window holds fewer roots than the list needs
+//!   does the whole tree's search run.
 //!
 //! Node bounds are upper bounds to rounding (allowances of 1e-12 relative and the span's
 //! residual): they only prune, so every query returns what a scan over all neurons returns.
@@ -126,8 +127,9 @@ struct ReadoutTree {
 /// order), and what the root query's window needs to stay a bound.
 #[derive(Debug, Clone)]
 struct Arcs {
-    /// atan2 of Pᵀu per position, ascending.
-    angle: Vec<f64>,
+    /// atan2 of Pᵀu per position, ascending, rounded to f32 (half the memory; the arcs are
+    /// widened by far more than its rounding).
+    angle: Vec<f32>,
     /// Smallest and largest ‖Pᵀu‖ (1 up to rounding and the span's residual).
     unit_range: (f64, f64),
     /// The window's half-width in positions at the mean spacing, adapted to its misses.
@@ -697,12 +699,16 @@ impl ReadoutTree {
         // The root's bound first: a tree that cannot fire by h (a quiet population) is
         // dismissed by it alone, without a window.
         if DP == 2 && root_lb < h {
-            if let Some(arcs) = self.arcs.as_ref().filter(|a| a.worth_trying()) {
+            if let Some(arcs) = self
+                .arcs
+                .as_ref()
+                .filter(|a| a.worth_trying(self.ids.len()))
+            {
                 if let Some(w) = Window::of(self, arcs, cx, h) {
                     let done =
                         self.best_first::<DP>(cx, sc, w.reach, Seed::Window(&w), stats, exact);
                     let hit = sc.kept.len() == cx.keep || w.reach >= h;
-                    arcs.adapt(hit);
+                    arcs.adapt(hit, self.ids.len());
                     if hit {
                         stats.window_hits += 1;
                         return done;
@@ -761,7 +767,7 @@ impl ReadoutTree {
         };
         match seed {
             Seed::Root(lb) => fr.queued = Some(heap_key(lb, 0)),
-            Seed::Window(w) => {
+            Seed::Window(w) if w.scan => {
                 for &(lo, hi) in &w.ranges[..w.len] {
                     let mut a = lo;
                     while a < hi {
@@ -770,6 +776,11 @@ impl ReadoutTree {
                         fr.open_run::<DP>(self, a, b, cx, h);
                         a = b;
                     }
+                }
+            }
+            Seed::Window(w) => {
+                for &(lo, hi) in &w.ranges[..w.len] {
+                    self.cover::<DP>(0, lo, hi, &mut fr, cx, h, stats);
                 }
             }
         }
@@ -882,6 +893,41 @@ impl Frontier<'_> {
     }
 }
 
+impl ReadoutTree {
+    /// Offers the nodes that make up positions a..b (the largest within it, and runs over
+    /// the parts of leaves at its ends) under node k.
+    #[allow(clippy::too_many_arguments)]
+    fn cover<const DP: usize>(
+        &self,
+        k: usize,
+        a: u32,
+        b: u32,
+        fr: &mut Frontier,
+        cx: &RootCtx,
+        h: f64,
+        stats: &mut EventStats,
+    ) {
+        let nd = &self.nodes[k];
+        if nd.hi <= a || nd.lo >= b {
+            return;
+        }
+        if a <= nd.lo && nd.hi <= b {
+            let lb = self.node_root::<DP>(k, cx, h);
+            if lb < h {
+                fr.offer(heap_key(lb, k as u32));
+            }
+            return;
+        }
+        if nd.left == NONE {
+            stats.tree_nodes += 1;
+            fr.open_run::<DP>(self, a.max(nd.lo), b.min(nd.hi), cx, h);
+            return;
+        }
+        self.cover::<DP>(nd.left as usize, a, b, fr, cx, h, stats);
+        self.cover::<DP>(nd.right as usize, a, b, fr, cx, h, stats);
+    }
+}
+
 /// Where [`ReadoutTree::best_first`] starts.
 #[derive(Clone, Copy)]
 enum Seed<'a> {
@@ -894,12 +940,11 @@ enum Seed<'a> {
 /// often but scans a wider window.
 /// The window's first half-width, in positions at the mean spacing.
 const WINDOW_HALF: f64 = 64.0;
-/// Planar trees larger than this keep no window. In `bench scn` the next two spikers lie
-/// about 100 positions out at n = 1 600 but 440 at 10 000 and 1 000 at 100 000 (the reset
-/// traces of the nearer ones hold them back), past [`WINDOW_MAX`], and a window of 1 024
-/// positions only matched the tree at 10 000.
-const WINDOW_TREE_MAX: usize = 4096;
-/// A window wider than this many positions is left to the tree.
+/// A window of at most this many positions is scanned lane by lane; a wider one seeds the
+/// tree's search with the nodes that make up its ranges. In `bench scn` the next two spikers
+/// lie about 100 positions out at n = 1 600, 440 at 10 000 and 1 000 at 100 000 (the reset
+/// traces of the nearer ones hold them back): there the window's nodes start the descent
+/// log₂(n/window) levels down.
 const WINDOW_MAX: u32 = 256;
 
 /// The root query's window on a plane: position ranges (at most four, disjoint, ascending)
@@ -907,17 +952,19 @@ const WINDOW_MAX: u32 = 256;
 ///
 /// Over [0, T] each lane bound of [`ReadoutTree::leaf_roots`] (an upper bound of a neuron's
 /// own crossing bound) is at most max(uᵀz̃, uᵀ(z̃ + Tṽ)) − a: the readout part is linear in
-/// τ, θ ≥ the tree's θ_min, the trace lowers the margin and raises the slope by at most
-/// λ·decay·max trace, and the curvature is at most ‖ã‖·max‖u‖ plus its allowances. So a
+/// τ, θ ≥ the tree's θ_min, for T ≤ 1/λ a trace lowers the margin by more than its decay
+/// raises it over T, and the curvature is at most ‖ã‖·max‖u‖ plus its allowances. So a
 /// neuron can only reach threshold by T if uᵀy ≥ a for y = z̃ or y = z̃ + Tṽ, which on a
 /// plane is an arc of half-width arccos(a/(‖u‖‖y‖)) about y's angle (widened against
-/// rounding). With T a little past the last query's length, the window is a few dozen
-/// positions where the tree descends log₂(n/16) levels twice; when it keeps fewer roots than
-/// the list needs, the tree runs after all.
+/// rounding). T is when ‖z̃ + Tṽ‖ reaches θ_min/cos W, W the angle of `Arcs::half`
+/// positions; when the window keeps fewer roots than the list needs, the tree runs after
+/// all, and W widens.
 struct Window {
     reach: f64,
     ranges: [(u32, u32); 4],
     len: usize,
+    /// Scan the ranges' lanes (a narrow window) rather than search their tree nodes.
+    scan: bool,
 }
 
 impl Window {
@@ -965,6 +1012,7 @@ impl Window {
             reach,
             ranges: [(0, 0); 4],
             len: 0,
+            scan: true,
         };
         for y in [
             [near.zp[0], near.zp[1]],
@@ -983,26 +1031,29 @@ impl Window {
             if cos_w >= 1.0 {
                 continue;
             }
-            let half = cos_w.acos() + 1e-9;
+            // Widened past the rounding of acos and atan2 and of the stored f32 angles
+            // (≤ 1.2e-7 rad).
+            let half = cos_w.acos() + 1e-6;
             w.add_arc(&arcs.angle, y[1].atan2(y[0]), half)?;
         }
         let total: u32 = w.ranges[..w.len].iter().map(|&(lo, hi)| hi - lo).sum();
-        if total > WINDOW_MAX {
+        if total as usize > tree.ids.len() / 4 {
             // As good as a miss: the tree answers, and the width grows toward giving up.
-            arcs.adapt(false);
+            arcs.adapt(false, tree.ids.len());
             return None;
         }
+        w.scan = total <= WINDOW_MAX;
         Some(w)
     }
 
     /// Adds the positions with angle in [φ − w, φ + w] (about the circle), merging ranges;
     /// `None` if they take more than four.
-    fn add_arc(&mut self, angle: &[f64], phi: f64, half: f64) -> Option<()> {
+    fn add_arc(&mut self, angle: &[f32], phi: f64, half: f64) -> Option<()> {
         use std::f64::consts::PI;
         let n = angle.len() as u32;
         let (lo, hi) = (phi - half, phi + half);
-        let index = |x: f64| angle.partition_point(|&v| v < x) as u32;
-        let above = |x: f64| angle.partition_point(|&v| v <= x) as u32;
+        let index = |x: f64| angle.partition_point(|&v| (v as f64) < x) as u32;
+        let above = |x: f64| angle.partition_point(|&v| (v as f64) <= x) as u32;
         let mut add = |a: u32, b: u32| -> Option<()> {
             if a < b {
                 self.insert(a, b)?;
@@ -1053,14 +1104,16 @@ impl Arcs {
     /// The arcs of a planar tree whose positions are in angle order, else `None`.
     fn of(tree: &ReadoutTree) -> Option<Arcs> {
         let n = tree.ids.len();
-        if tree.dp != 2 || n <= 2 * LEAF_SIZE || n > WINDOW_TREE_MAX {
+        if tree.dp != 2 || n <= 2 * LEAF_SIZE {
             return None;
         }
         let (x, y) = tree.span_dirs.split_at(n);
-        let angle: Vec<f64> = (0..n).map(|p| y[p].atan2(x[p])).collect();
-        if angle.windows(2).any(|w| w[0].is_nan() || w[0] > w[1]) {
+        let exact: Vec<f64> = (0..n).map(|p| y[p].atan2(x[p])).collect();
+        if exact.windows(2).any(|w| w[0].is_nan() || w[0] > w[1]) {
             return None;
         }
+        // Rounding is monotone, so the f32 angles stay in order.
+        let angle = exact.iter().map(|&a| a as f32).collect();
         let norms = (0..n).map(|p| x[p].hypot(y[p]));
         let unit_range = norms.fold((f64::INFINITY, 0.0f64), |(lo, hi), v| {
             (lo.min(v), hi.max(v))
@@ -1076,18 +1129,18 @@ impl Arcs {
 
     /// Narrows the window a little after a hit, widens it after a miss: about one miss in
     /// fifty at the balance.
-    fn adapt(&self, hit: bool) {
+    fn adapt(&self, hit: bool, n: usize) {
         let f = if hit { 0.995 } else { 1.245 };
         self.half
-            .set((self.half.get() * f).clamp(4.0, WINDOW_MAX as f64));
+            .set((self.half.get() * f).clamp(4.0, (n / 8) as f64));
     }
 
     /// Whether the window is narrow enough to beat the tree; a window too wide for its cap
     /// (large n: the next spikers lie further out in positions) narrows a little at each
     /// query it sits out, so it is tried again about once in 45.
-    fn worth_trying(&self) -> bool {
+    fn worth_trying(&self, n: usize) -> bool {
         let half = self.half.get();
-        if 2.0 * half <= WINDOW_MAX as f64 {
+        if 2.0 * half <= (n / 8) as f64 {
             return true;
         }
         self.half.set(half * 0.995);
@@ -1624,6 +1677,84 @@ mod tests {
         let v: Vec<f64> = (0..d).map(|_| rng.gen_range(-1.0..1.0)).collect();
         let n = v.iter().map(|x| x * x).sum::<f64>().sqrt();
         v.iter().map(|x| x * norm / n).collect()
+    }
+
+    /// The nodes and leaf runs a wide window seeds the search with make up its ranges
+    /// exactly: every position once, none outside.
+    #[test]
+    fn window_cover_is_exactly_its_ranges() {
+        let net = standard_network(10_000, 2).unwrap().network;
+        let n = net.neurons();
+        let spans = Spans::new(&net, &vec![false; n]);
+        let forest = Forest::build(&net, &spans);
+        let tree = &forest.trees[0];
+        // At rest with a large curvature every bound is finite, so every piece is offered.
+        let zero = vec![0.0; tree.d];
+        let (mut near, mut far, mut accel) = Default::default();
+        Projected::fill(&mut near, tree, &zero, 0.0);
+        Projected::fill(&mut far, tree, &zero, 0.0);
+        Projected::fill(&mut accel, tree, &zero, 0.0);
+        let drift = 1e6 * tree.theta_fixed[0];
+        let q = RootQuery {
+            horizon: f64::INFINITY,
+            accel: &zero,
+            norms: (0.0, 0.0, 0.0),
+            drifts: &[drift],
+            slack: 0.0,
+            t_rho: 0.0,
+            limits: &[1],
+            proofs: false,
+        };
+        let cx = RootCtx {
+            near: &near,
+            far: &far,
+            accel: &accel,
+            norms: q.norms,
+            decay: tree.decay(0.0),
+            q: &q,
+            drift,
+            keep: 2,
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let (mut heap, mut runs, mut blocks) = (BinaryHeap::new(), Vec::new(), Vec::new());
+        let mut stats = EventStats::default();
+        for _ in 0..500 {
+            let a = rng.gen_range(0..n as u32);
+            let b = rng.gen_range(a..=n as u32);
+            heap.clear();
+            runs.clear();
+            blocks.clear();
+            let mut fr = Frontier {
+                queued: None,
+                heap: &mut heap,
+                runs: &mut runs,
+                blocks: &mut blocks,
+            };
+            tree.cover::<2>(0, a, b, &mut fr, &cx, f64::INFINITY, &mut stats);
+            let queued = fr.queued;
+            let mut pieces: Vec<(u32, u32)> = heap
+                .iter()
+                .map(|r| r.0)
+                .chain(queued)
+                .map(|key| {
+                    let code = key as u32;
+                    if code & RUN != 0 {
+                        let [lo, _, len, _] = runs[(code & !RUN) as usize];
+                        (lo, lo + len)
+                    } else {
+                        let nd = &tree.nodes[code as usize];
+                        (nd.lo, nd.hi)
+                    }
+                })
+                .collect();
+            pieces.sort_unstable();
+            let mut at = a;
+            for (lo, hi) in pieces {
+                assert_eq!(lo, at, "range {a}..{b}");
+                at = hi;
+            }
+            assert_eq!(at, b, "range {a}..{b}");
+        }
     }
 
     /// A planar tree's window leaves out only positions whose lane bound (a lower bound of
