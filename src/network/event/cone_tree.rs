@@ -947,6 +947,12 @@ const WINDOW_HALF: f64 = 64.0;
 /// log₂(n/window) levels down.
 const WINDOW_MAX: u32 = 256;
 
+/// The most positions a window of a planar tree of n may hold: a quarter of the tree, and
+/// at least the lane cap.
+fn window_cap(n: usize) -> u32 {
+    ((n / 4) as u32).max(WINDOW_MAX)
+}
+
 /// The root query's window on a plane: position ranges (at most four, disjoint, ascending)
 /// outside which no neuron's own root is below `reach`.
 ///
@@ -1037,7 +1043,7 @@ impl Window {
             w.add_arc(&arcs.angle, y[1].atan2(y[0]), half)?;
         }
         let total: u32 = w.ranges[..w.len].iter().map(|&(lo, hi)| hi - lo).sum();
-        if total as usize > tree.ids.len() / 4 {
+        if total > window_cap(tree.ids.len()) {
             // As good as a miss: the tree answers, and the width grows toward giving up.
             arcs.adapt(false, tree.ids.len());
             return None;
@@ -1132,7 +1138,7 @@ impl Arcs {
     fn adapt(&self, hit: bool, n: usize) {
         let f = if hit { 0.995 } else { 1.245 };
         self.half
-            .set((self.half.get() * f).clamp(4.0, (n / 8) as f64));
+            .set((self.half.get() * f).clamp(4.0, window_cap(n) as f64 / 2.0));
     }
 
     /// Whether the window is narrow enough to beat the tree; a window too wide for its cap
@@ -1140,7 +1146,7 @@ impl Arcs {
     /// query it sits out, so it is tried again about once in 45.
     fn worth_trying(&self, n: usize) -> bool {
         let half = self.half.get();
-        if 2.0 * half <= (n / 8) as f64 {
+        if 2.0 * half <= window_cap(n) as f64 {
             return true;
         }
         self.half.set(half * 0.995);
