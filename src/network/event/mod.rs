@@ -69,7 +69,7 @@
 //! N = 1 600 it answers 98 % of the queries it is tried on from about 100 positions, where
 //! the tree descended seven levels twice (−30 % CPU). A window over 256 positions (440 at
 //! N = 10 000, 1 000 at 100 000) seeds the tree's search with the nodes that make up its
-//! ranges instead, so the descent starts log₂(n/window) levels down (−40 % and −28 % CPU).
+//! ranges instead, so the descent starts log₂(n/window) levels down (−36 % and −30 % CPU).
 //! The node bounds count only neurons that may fire now: a spike that starts a refractory
 //! period, its end (popped at the first substep or instant at or after it) and silencing
 //! update the tree's flags, so a pool whose low-threshold units are refractory is searched
