@@ -6,7 +6,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use spindle::network::bench::{run_scn_bench, standard_network, BenchSpec, Mode};
 use spindle::network::clocked::ClockedSim;
-use spindle::network::event::{CandidateSearch, EventOptions, EventSim};
+use spindle::network::event::{CandidateSearch, EventOptions, EventSim, EventStats};
 use spindle::network::latent::{LatentNetwork, Population};
 use spindle::record::spikes::SpikeRecorder;
 
@@ -247,48 +247,11 @@ fn no_crossing_is_missed_against_a_fine_clock() {
     }
 }
 
-#[test]
-fn scan_and_tree_search_give_identical_spikes() {
-    // N = 2000 in 2-D: dense caps of readout directions, which each substep's list of the
-    // neurons with the earliest own crossing bounds resolves (the tree must find the same).
-    let (n, seed, t) = (2000, 5, 0.2);
-    let net = standard_network(n, seed).unwrap();
-    let mut runs = Vec::new();
-    for search in [CandidateSearch::Scan, CandidateSearch::Tree] {
-        let opts = EventOptions {
-            search,
-            ..EventOptions::default()
-        };
-        let mut sim = EventSim::new(net.network.clone(), net.z0.clone(), opts).unwrap();
-        sim.set_input(net.b.clone()).unwrap();
-        let mut rec = SpikeRecorder::new();
-        sim.advance(t, Some(&mut rec)).unwrap();
-        println!("{search:?}: {:?}", sim.stats());
-        runs.push((rec, sim.z().clone(), sim.stats()));
-    }
-    let (a, b) = (&runs[0], &runs[1]);
-    assert!(a.0.total() > 500);
-    assert!(a.2.refined_substeps > a.2.substeps / 2);
-    assert_eq!(a.0.neurons(), b.0.neurons());
-    assert_eq!(a.0.times_s(), b.0.times_s());
-    assert_eq!(a.1, b.1);
-    assert_eq!(a.2.substeps, b.2.substeps);
-    // The tree does a small fraction of the scan's voltage evaluations.
-    assert!(b.2.voltage_evals * 10 < a.2.voltage_evals);
-    // Most of its root queries are answered by the plane's window, so the spikes above
-    // check the window as much as the tree.
-    assert!(
-        b.2.window_hits > b.2.substeps / 2,
-        "{} window hits",
-        b.2.window_hits
-    );
-}
-
-#[test]
-fn wide_windows_seed_the_tree_and_keep_the_scans_spikes() {
-    // N = 10 000 in 2-D: the window holds several hundred positions, so it seeds the tree's
-    // search with the nodes that make up its ranges (past its lane cap of 256).
-    let (n, seed, t) = (10_000, 2, 0.06);
+/// The benchmark network of `n` neurons run to `t` with the scan and with the tree: their
+/// spikes, final states and substeps must agree, and most of the tree's root queries must
+/// be answered by the plane's window (so the spikes check the window as much as the tree).
+/// Returns both runs' counters.
+fn scan_and_tree_agree(n: usize, seed: u64, t: f64) -> (EventStats, EventStats) {
     let net = standard_network(n, seed).unwrap();
     let mut runs = Vec::new();
     for search in [CandidateSearch::Scan, CandidateSearch::Tree] {
@@ -314,6 +277,25 @@ fn wide_windows_seed_the_tree_and_keep_the_scans_spikes() {
         "{} window hits",
         b.2.window_hits
     );
+    (a.2, b.2)
+}
+
+#[test]
+fn scan_and_tree_search_give_identical_spikes() {
+    // N = 2000 in 2-D: dense caps of readout directions, which each substep's list of the
+    // neurons with the earliest own crossing bounds resolves (the tree must find the same).
+    // Its windows are narrow enough to be scanned lane by lane.
+    let (scan, tree) = scan_and_tree_agree(2000, 5, 0.2);
+    assert!(scan.refined_substeps > scan.substeps / 2);
+    // The tree does a small fraction of the scan's voltage evaluations.
+    assert!(tree.voltage_evals * 10 < scan.voltage_evals);
+}
+
+#[test]
+fn wide_windows_seed_the_tree_and_keep_the_scans_spikes() {
+    // N = 10 000 in 2-D: the window holds several hundred positions, so it seeds the tree's
+    // search with the nodes that make up its ranges (past its lane cap of 256).
+    scan_and_tree_agree(10_000, 2, 0.06);
 }
 
 #[test]

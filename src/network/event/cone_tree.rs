@@ -1679,6 +1679,44 @@ mod tests {
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
+    /// Runs `f` on a root query of `tree` at time t from the readout point, velocity and
+    /// acceleration `zva`, with one drift and a list of two.
+    fn with_query(
+        tree: &ReadoutTree,
+        zva: [&[f64]; 3],
+        drift: f64,
+        horizon: f64,
+        t: f64,
+        f: impl FnOnce(&RootCtx),
+    ) {
+        let [z, v, a] = zva;
+        let norms = (kernels::norm(z), kernels::norm(v), kernels::norm(a));
+        let (mut near, mut far, mut accel) = Default::default();
+        Projected::fill(&mut near, tree, z, norms.0);
+        Projected::fill(&mut far, tree, v, norms.1);
+        Projected::fill(&mut accel, tree, a, norms.2);
+        let q = RootQuery {
+            horizon,
+            accel: a,
+            norms,
+            drifts: &[drift],
+            slack: 0.0,
+            t_rho: t,
+            limits: &[1],
+            proofs: false,
+        };
+        f(&RootCtx {
+            near: &near,
+            far: &far,
+            accel: &accel,
+            norms,
+            decay: tree.decay(t),
+            q: &q,
+            drift,
+            keep: 2,
+        });
+    }
+
     fn random_vec(rng: &mut ChaCha8Rng, d: usize, norm: f64) -> Vec<f64> {
         let v: Vec<f64> = (0..d).map(|_| rng.gen_range(-1.0..1.0)).collect();
         let n = v.iter().map(|x| x * x).sum::<f64>().sqrt();
@@ -1696,71 +1734,56 @@ mod tests {
         let tree = &forest.trees[0];
         // At rest with a large curvature every bound is finite, so every piece is offered.
         let zero = vec![0.0; tree.d];
-        let (mut near, mut far, mut accel) = Default::default();
-        Projected::fill(&mut near, tree, &zero, 0.0);
-        Projected::fill(&mut far, tree, &zero, 0.0);
-        Projected::fill(&mut accel, tree, &zero, 0.0);
         let drift = 1e6 * tree.theta_fixed[0];
-        let q = RootQuery {
-            horizon: f64::INFINITY,
-            accel: &zero,
-            norms: (0.0, 0.0, 0.0),
-            drifts: &[drift],
-            slack: 0.0,
-            t_rho: 0.0,
-            limits: &[1],
-            proofs: false,
-        };
-        let cx = RootCtx {
-            near: &near,
-            far: &far,
-            accel: &accel,
-            norms: q.norms,
-            decay: tree.decay(0.0),
-            q: &q,
+        with_query(
+            tree,
+            [&zero, &zero, &zero],
             drift,
-            keep: 2,
-        };
-        let mut rng = ChaCha8Rng::seed_from_u64(3);
-        let (mut heap, mut runs, mut blocks) = (BinaryHeap::new(), Vec::new(), Vec::new());
-        let mut stats = EventStats::default();
-        for _ in 0..500 {
-            let a = rng.gen_range(0..n as u32);
-            let b = rng.gen_range(a..=n as u32);
-            heap.clear();
-            runs.clear();
-            blocks.clear();
-            let mut fr = Frontier {
-                queued: None,
-                heap: &mut heap,
-                runs: &mut runs,
-                blocks: &mut blocks,
-            };
-            tree.cover::<2>(0, a, b, &mut fr, &cx, f64::INFINITY, &mut stats);
-            let queued = fr.queued;
-            let mut pieces: Vec<(u32, u32)> = heap
-                .iter()
-                .map(|r| r.0)
-                .chain(queued)
-                .map(|key| {
-                    let code = key as u32;
-                    if code & RUN != 0 {
-                        let [lo, _, len, _] = runs[(code & !RUN) as usize];
-                        (lo, lo + len)
-                    } else {
-                        let nd = &tree.nodes[code as usize];
-                        (nd.lo, nd.hi)
+            f64::INFINITY,
+            0.0,
+            |cx| {
+                let mut rng = ChaCha8Rng::seed_from_u64(3);
+                let (mut heap, mut runs, mut blocks) = (BinaryHeap::new(), Vec::new(), Vec::new());
+                let mut stats = EventStats::default();
+                for _ in 0..500 {
+                    let a = rng.gen_range(0..n as u32);
+                    let b = rng.gen_range(a..=n as u32);
+                    heap.clear();
+                    runs.clear();
+                    blocks.clear();
+                    let mut fr = Frontier {
+                        queued: None,
+                        heap: &mut heap,
+                        runs: &mut runs,
+                        blocks: &mut blocks,
+                    };
+                    tree.cover::<2>(0, a, b, &mut fr, cx, f64::INFINITY, &mut stats);
+                    let queued = fr.queued;
+                    let mut pieces: Vec<(u32, u32)> = heap
+                        .iter()
+                        .map(|r| r.0)
+                        .chain(queued)
+                        .map(|key| {
+                            let code = key as u32;
+                            if code & RUN != 0 {
+                                let [lo, _, len, _] = runs[(code & !RUN) as usize];
+                                (lo, lo + len)
+                            } else {
+                                let nd = &tree.nodes[code as usize];
+                                (nd.lo, nd.hi)
+                            }
+                        })
+                        .collect();
+                    pieces.sort_unstable();
+                    let mut at = a;
+                    for (lo, hi) in pieces {
+                        assert_eq!(lo, at, "range {a}..{b}");
+                        at = hi;
                     }
-                })
-                .collect();
-            pieces.sort_unstable();
-            let mut at = a;
-            for (lo, hi) in pieces {
-                assert_eq!(lo, at, "range {a}..{b}");
-                at = hi;
-            }
-            assert_eq!(at, b, "range {a}..{b}");
-        }
+                    assert_eq!(at, b, "range {a}..{b}");
+                }
+            },
+        );
     }
 
     /// A planar tree's window leaves out only positions whose lane bound (a lower bound of
@@ -1785,7 +1808,6 @@ mod tests {
         let theta = tree.theta_fixed[0];
         let d = tree.d;
         let (mut windows, mut inside_early, mut outside) = (0, 0, 0);
-        let (mut near, mut far, mut accel) = Default::default();
         for _ in 0..3000 {
             let (zn, vn, an) = (
                 theta * rng.gen_range(0.8..1.1),
@@ -1796,54 +1818,32 @@ mod tests {
             let v = random_vec(&mut rng, d, vn);
             let a = random_vec(&mut rng, d, an);
             let drift = rng.gen_range(0.0..1.0) * theta / 1e-5;
-            let norms = (kernels::norm(&z), kernels::norm(&v), kernels::norm(&a));
-            Projected::fill(&mut near, tree, &z, norms.0);
-            Projected::fill(&mut far, tree, &v, norms.1);
-            Projected::fill(&mut accel, tree, &a, norms.2);
-            let q = RootQuery {
-                horizon: 1.0,
-                accel: &a,
-                norms,
-                drifts: &[drift],
-                slack: 0.0,
-                t_rho: t,
-                limits: &[1],
-                proofs: false,
-            };
-            let cx = RootCtx {
-                near: &near,
-                far: &far,
-                accel: &accel,
-                norms,
-                decay: tree.decay(t),
-                q: &q,
-                drift,
-                keep: 2,
-            };
-            arcs.half.set(rng.gen_range(4.0..120.0));
-            let Some(w) = Window::of(tree, arcs, &cx, q.horizon) else {
-                continue;
-            };
-            windows += 1;
-            let inside = |p: u32| w.ranges[..w.len].iter().any(|&(lo, hi)| lo <= p && p < hi);
-            let mut lbs = [f64::INFINITY; LEAF_SIZE_WIDE];
-            for lo in (0..n).step_by(LEAF_SIZE_WIDE) {
-                let hi = n.min(lo + LEAF_SIZE_WIDE);
-                tree.leaf_roots::<2>(lo, hi, &cx, f64::INFINITY, &mut lbs);
-                for (j, &lb) in lbs[..hi - lo].iter().enumerate() {
-                    let p = (lo + j) as u32;
-                    if inside(p) {
-                        inside_early += (lb < w.reach) as usize;
-                    } else {
-                        outside += 1;
-                        assert!(
-                            lb >= w.reach,
-                            "position {p}: bound {lb} < reach {}",
-                            w.reach
-                        );
+            with_query(tree, [&z, &v, &a], drift, 1.0, t, |cx| {
+                arcs.half.set(rng.gen_range(4.0..120.0));
+                let Some(w) = Window::of(tree, arcs, cx, cx.q.horizon) else {
+                    return;
+                };
+                windows += 1;
+                let inside = |p: u32| w.ranges[..w.len].iter().any(|&(lo, hi)| lo <= p && p < hi);
+                let mut lbs = [f64::INFINITY; LEAF_SIZE_WIDE];
+                for lo in (0..n).step_by(LEAF_SIZE_WIDE) {
+                    let hi = n.min(lo + LEAF_SIZE_WIDE);
+                    tree.leaf_roots::<2>(lo, hi, cx, f64::INFINITY, &mut lbs);
+                    for (j, &lb) in lbs[..hi - lo].iter().enumerate() {
+                        let p = (lo + j) as u32;
+                        if inside(p) {
+                            inside_early += (lb < w.reach) as usize;
+                        } else {
+                            outside += 1;
+                            assert!(
+                                lb >= w.reach,
+                                "position {p}: bound {lb} < reach {}",
+                                w.reach
+                            );
+                        }
                     }
                 }
-            }
+            });
         }
         println!("{windows} windows, {inside_early} early inside, {outside} left out");
         // The windows are narrow and meet crossings, so the check is not empty.
