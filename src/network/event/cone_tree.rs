@@ -936,8 +936,6 @@ enum Seed<'a> {
     Window(&'a Window),
 }
 
-/// How far past the last full list's length a window reaches: a longer reach misses less
-/// often but scans a wider window.
 /// The window's first half-width, in positions at the mean spacing.
 const WINDOW_HALF: f64 = 64.0;
 /// A window of at most this many positions is scanned lane by lane; a wider one seeds the
