@@ -538,16 +538,25 @@ fn heap_key(lb: f64, code: u32) -> u64 {
     ((f.to_bits() as u64) << 32) | code as u64
 }
 
-/// Index of the smallest bound of a non-empty leaf block (the first of equals).
+/// Index of the smallest bound of a non-empty leaf block (the first of equals; bounds are
+/// never NaN): the smallest value in four independent chains of selects, then its first
+/// lane. A compare chain through the block cost 5 % of `bench scn` at N = 1 600.
 #[inline]
 fn min_lane(block: &[f64]) -> usize {
-    let mut best = 0;
-    for (k, &b) in block.iter().enumerate().skip(1) {
-        if b < block[best] {
-            best = k;
+    let low = |a: f64, b: f64| if b < a { b } else { a };
+    let mut m = [f64::INFINITY; 4];
+    let quads = block.chunks_exact(4);
+    let rest = quads.remainder();
+    for q in quads {
+        for k in 0..4 {
+            m[k] = low(m[k], q[k]);
         }
     }
-    best
+    for (k, &b) in rest.iter().enumerate() {
+        m[k] = low(m[k], b);
+    }
+    let v = low(low(m[0], m[1]), low(m[2], m[3]));
+    block.iter().position(|&b| b == v).unwrap_or(0)
 }
 
 /// Bits of a root (≥ 0 or −0) that order as the numbers do: −0 becomes +0.
