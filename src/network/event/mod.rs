@@ -389,6 +389,34 @@ pub(super) fn quadratic_root(m: f64, slope: f64, curv: f64) -> f64 {
     }
 }
 
+/// What a neuron's own crossing bound reads from the stepper, borrowed apart from the tree
+/// and the counters so a tree query can call it.
+struct OwnBounds<'a> {
+    net: &'a LatentNetwork,
+    pooled: &'a [(u32, u32)],
+    state: &'a LatentState,
+    z_read: &'a DVector<f64>,
+    v_read: &'a DVector<f64>,
+    a_read: &'a DVector<f64>,
+}
+
+impl OwnBounds<'_> {
+    /// The first root of m_i + slack + τ·slope_i + C_iτ²/2 (traces at t, linearised;
+    /// C_i = ũ_iᵀã + `drift`, its own curvature), ∞ if never; `None` if i may not fire at t.
+    #[inline]
+    fn root(&self, i: usize, t: f64, drift: f64, slack: f64) -> Option<f64> {
+        let net = self.net;
+        if !searchable(self.pooled, net, self.state, i, t) {
+            return None;
+        }
+        let reset = self.state.reset_term(net, i, t);
+        let m = (EventSim::margin_given_reset(net, self.z_read, i, reset) + slack).min(0.0);
+        let curv = readout_dot(net, i, self.a_read) / net.readout_norms()[i] + drift;
+        let slope = EventSim::slope_with(net, self.v_read, i, reset);
+        Some(quadratic_root(m, slope, curv))
+    }
+}
+
 /// e^x − 1 − x, rounded up, for x ≥ 0.
 fn expm1_minus_x(x: f64) -> f64 {
     let v = if x < 1e-3 {
@@ -995,20 +1023,6 @@ impl EventSim {
         tau
     }
 
-    /// Neuron i's own crossing bound from the current state: the first root of
-    /// m_i + slack + τ·slope_i + C_iτ²/2 (traces at t, linearised; C_i = ũ_iᵀã + `drift`,
-    /// its own curvature), ∞ if never; `None` if i may not fire at t.
-    #[inline]
-    fn own_root(&self, i: usize, t: f64, drift: f64, slack: f64) -> Option<f64> {
-        if !searchable(&self.pooled, &self.net, &self.state, i, t) {
-            return None;
-        }
-        let reset = self.state.reset_term(&self.net, i, t);
-        let m = (Self::margin_given_reset(&self.net, &self.z_read, i, reset) + slack).min(0.0);
-        let curv = self.own_curvature(i, drift);
-        Some(quadratic_root(m, self.slope_given_reset(i, reset), curv))
-    }
-
     /// C_i = ũ_iᵀ`a_read` + `drift`, neuron i's curvature bound.
     #[inline]
     fn own_curvature(&self, i: usize, drift: f64) -> f64 {
@@ -1024,8 +1038,17 @@ impl EventSim {
         self.cand.clear();
         self.roots.clear();
         let mut h = full;
-        if self.tree.is_some() {
-            let mut tree = self.tree.take().expect("checked");
+        // Borrowed field by field, so the tree, the roots and the counters are not moved
+        // out and back around every query.
+        let own = OwnBounds {
+            net: &self.net,
+            pooled: &self.pooled,
+            state: &self.state,
+            z_read: &self.z_read,
+            v_read: &self.v_read,
+            a_read: &self.a_read,
+        };
+        if let Some(tree) = self.tree.as_mut() {
             let q = RootQuery {
                 horizon: full,
                 accel: self.a_read.as_slice(),
@@ -1036,19 +1059,14 @@ impl EventSim {
                 limits: &self.root_limits,
                 proofs: self.opts.keep_blind_proofs,
             };
-            let mut stats = self.stats;
-            let mut roots = std::mem::take(&mut self.roots);
             h = tree.first_roots(
                 self.z_read.as_slice(),
                 self.v_read.as_slice(),
                 q,
-                &mut roots,
-                &mut stats,
-                |i, drift| self.own_root(i, t, drift, slack),
+                &mut self.roots,
+                &mut self.stats,
+                |i, drift| own.root(i, t, drift, slack),
             );
-            self.roots = roots;
-            self.stats = stats;
-            self.tree = Some(tree);
         } else {
             let pops = self.net.populations().len();
             for p in 0..pops {
@@ -1059,7 +1077,7 @@ impl EventSim {
                     }
                     self.stats.voltage_evals += 1;
                     let drift = self.drifts[self.spans.group_of(i)];
-                    if let Some(r) = self.own_root(i, t, drift, slack) {
+                    if let Some(r) = own.root(i, t, drift, slack) {
                         if r < full {
                             self.pop_roots.push(r);
                             self.roots.push((i as u32, r));
