@@ -122,6 +122,9 @@ enum BenchCommand {
         /// Seed of the random decoder directions.
         #[arg(long, default_value_t = 1)]
         seed: u64,
+        /// Spike-time tolerance of the event mode (s): spikes are located to within it.
+        #[arg(long, default_value_t = 1e-12)]
+        time_tol_s: f64,
     },
 }
 
@@ -175,7 +178,8 @@ fn main() -> ExitCode {
             mode,
             dt_s,
             seed,
-        })) => bench_scn(neurons, duration_s, mode, dt_s, seed),
+            time_tol_s,
+        })) => bench_scn(neurons, duration_s, mode, dt_s, seed, time_tol_s),
     };
     match outcome {
         Ok(()) => ExitCode::SUCCESS,
@@ -315,8 +319,15 @@ fn plan(experiment: &std::path::Path, shards: usize, json: bool) -> Result<()> {
 /// Largest benchmark network (a recurrent layer of 10⁷ neurons needs ~1 GB).
 const MAX_BENCH_NEURONS: usize = 10_000_000;
 
-fn bench_scn(neurons: usize, duration_s: f64, mode: BenchMode, dt_s: f64, seed: u64) -> Result<()> {
-    use spindle::network::bench::{bench_json_line, Mode};
+fn bench_scn(
+    neurons: usize,
+    duration_s: f64,
+    mode: BenchMode,
+    dt_s: f64,
+    seed: u64,
+    time_tol_s: f64,
+) -> Result<()> {
+    use spindle::network::bench::{bench_json_line, BenchSpec, Mode};
     if neurons == 0 || neurons > MAX_BENCH_NEURONS {
         return Err(SpindleError::invalid(
             "--neurons",
@@ -335,7 +346,11 @@ fn bench_scn(neurons: usize, duration_s: f64, mode: BenchMode, dt_s: f64, seed: 
         BenchMode::Event => Mode::Event,
         BenchMode::Clocked => Mode::Clocked { dt_s },
     };
-    println!("{}", bench_json_line(neurons, duration_s, mode, seed)?);
+    let spec = BenchSpec {
+        time_tol_s,
+        ..BenchSpec::new(neurons, duration_s, mode, seed)
+    };
+    println!("{}", bench_json_line(&spec)?);
     Ok(())
 }
 

@@ -1,7 +1,7 @@
 //! Closed-form cases, silencing and input validation for the SCN engine.
 
 use nalgebra::{DMatrix, DVector};
-use spindle::network::bench::{bench_json_line, standard_network, Mode};
+use spindle::network::bench::{bench_json_line, standard_network, BenchSpec, Mode};
 use spindle::network::clocked::ClockedSim;
 use spindle::network::event::{EventOptions, EventSim};
 use spindle::network::latent::{LatentNetwork, Population, Scn, ScnInput};
@@ -340,9 +340,15 @@ fn bad_input_is_rejected_with_the_field_named() {
     assert!(err_text(sim.advance(f64::NAN, None)).contains("t_end_s"));
     assert!(err_text(sim.set_silenced(7, true)).contains("neuron"));
 
-    assert!(err_text(bench_json_line(10, 0.1, Mode::Clocked { dt_s: 3e-4 }, 1)).contains("dt_s"));
-    assert!(err_text(bench_json_line(0, 0.1, Mode::Event, 1)).contains("neurons"));
-    assert!(err_text(bench_json_line(10, -1.0, Mode::Event, 1)).contains("duration_s"));
+    let line = |n, t, mode| bench_json_line(&BenchSpec::new(n, t, mode, 1));
+    assert!(err_text(line(10, 0.1, Mode::Clocked { dt_s: 3e-4 })).contains("dt_s"));
+    assert!(err_text(line(0, 0.1, Mode::Event)).contains("neurons"));
+    assert!(err_text(line(10, -1.0, Mode::Event)).contains("duration_s"));
+    let loose = BenchSpec {
+        time_tol_s: -1e-9,
+        ..BenchSpec::new(10, 0.1, Mode::Event, 1)
+    };
+    assert!(err_text(bench_json_line(&loose)).contains("time_tol_s"));
 }
 
 #[test]

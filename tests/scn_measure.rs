@@ -1,7 +1,7 @@
 //! Measurements for the report, not checks: `cargo test --release --test scn_measure -- --ignored --nocapture`.
 //! Sizes and durations come from SCN_MEASURE="N:T,N:T" (default 100:1).
 
-use spindle::network::bench::{bench_json_line, standard_network, Mode};
+use spindle::network::bench::{bench_json_line, standard_network, BenchSpec, Mode};
 use spindle::network::event::{EventOptions, EventSim};
 
 #[test]
@@ -17,7 +17,10 @@ fn measure_benchmark() {
             Some(dt_s) => Mode::Clocked { dt_s },
             None => Mode::Event,
         };
-        println!("{}", bench_json_line(n, t, mode, 1).unwrap());
+        println!(
+            "{}",
+            bench_json_line(&BenchSpec::new(n, t, mode, 1)).unwrap()
+        );
     }
 }
 

@@ -45,6 +45,9 @@ pub struct BenchSpec {
     pub seed: u64,
     /// Candidate search of the event mode (ignored when clocked).
     pub search: CandidateSearch,
+    /// Spike-time tolerance of the event mode, s (ignored when clocked): the event engine's
+    /// counterpart of a clocked peer's step, set per run like the peers' dt.
+    pub time_tol_s: f64,
 }
 
 impl BenchSpec {
@@ -55,6 +58,7 @@ impl BenchSpec {
             mode,
             seed,
             search: CandidateSearch::Tree,
+            time_tol_s: EventOptions::default().time_tol_s,
         }
     }
 }
@@ -72,6 +76,8 @@ pub struct BenchResult {
     pub peak_rss_mb: f64,
     pub mode: &'static str,
     pub dt_s: Option<f64>,
+    /// The event mode's spike-time tolerance, s (`None` when clocked).
+    pub time_tol_s: Option<f64>,
     pub seed: u64,
     /// Mean rate per neuron, Hz.
     pub rate_hz: f64,
@@ -210,6 +216,7 @@ pub fn run_scn_bench(spec: &BenchSpec) -> Result<BenchResult> {
         Mode::Event => {
             let opts = EventOptions {
                 search: spec.search,
+                time_tol_s: spec.time_tol_s,
                 ..EventOptions::default()
             };
             let mut sim = EventSim::new(net.network, net.z0, opts)?;
@@ -258,6 +265,7 @@ pub fn run_scn_bench(spec: &BenchSpec) -> Result<BenchResult> {
         peak_rss_mb: peak_rss_mb(),
         mode,
         dt_s,
+        time_tol_s: dt_s.is_none().then_some(spec.time_tol_s),
         seed: spec.seed,
         rate_hz: spikes as f64 / (spec.neurons as f64 * spec.duration_s),
         events,
@@ -271,7 +279,7 @@ pub fn run_scn_bench(spec: &BenchSpec) -> Result<BenchResult> {
 }
 
 /// `spindle bench scn`: one JSON line.
-pub fn bench_json_line(neurons: usize, duration_s: f64, mode: Mode, seed: u64) -> Result<String> {
-    let r = run_scn_bench(&BenchSpec::new(neurons, duration_s, mode, seed))?;
+pub fn bench_json_line(spec: &BenchSpec) -> Result<String> {
+    let r = run_scn_bench(spec)?;
     serde_json::to_string(&r).map_err(|e| SpindleError::Usage(format!("cannot serialise: {e}")))
 }
