@@ -1291,7 +1291,7 @@ impl ReadoutTree {
 
     /// Node k's θ_min and trace range over the positions that may fire (θ_min = +∞, and
     /// traces 0, when none may: its bound is then −∞).
-    fn refresh(&mut self, k: usize) {
+    fn refresh(&mut self, k: usize) -> bool {
         let nd = &self.nodes[k];
         let (th, lo, hi) = if nd.left == NONE {
             let (a, b) = (nd.lo as usize, nd.hi as usize);
@@ -1316,10 +1316,14 @@ impl ReadoutTree {
             )
         };
         let nd = &mut self.nodes[k];
-        nd.theta_min = th;
         // No position may fire: a zero trace keeps decay × trace finite when decay is 0.
-        nd.trace_min = if th < f64::INFINITY { lo } else { 0.0 };
+        let lo = if th < f64::INFINITY { lo } else { 0.0 };
+        let same = |a: f64, b: f64| a.to_bits() == b.to_bits();
+        let changed = !(same(nd.theta_min, th) && same(nd.trace_min, lo) && same(nd.trace_max, hi));
+        nd.theta_min = th;
+        nd.trace_min = lo;
         nd.trace_max = hi;
+        changed
     }
 
     /// Marks position `pos` as able to fire or not; true if that changed.
@@ -1334,11 +1338,12 @@ impl ReadoutTree {
         changed
     }
 
-    /// Refreshes the nodes from position `pos`'s leaf up to the root.
+    /// Refreshes the nodes from position `pos`'s leaf up to the root, stopping at the first
+    /// that comes out unchanged: a node's values are its children's, and only this path's
+    /// position changed.
     fn refresh_up(&mut self, pos: usize) {
         let mut k = self.leaf_of[pos];
-        while k != NONE {
-            self.refresh(k as usize);
+        while k != NONE && self.refresh(k as usize) {
             k = self.nodes[k as usize].parent;
         }
     }
@@ -1728,6 +1733,34 @@ mod tests {
         let v: Vec<f64> = (0..d).map(|_| rng.gen_range(-1.0..1.0)).collect();
         let n = v.iter().map(|x| x * x).sum::<f64>().sqrt();
         v.iter().map(|x| x * norm / n).collect()
+    }
+
+    /// A refresh that stops at the first unchanged node leaves every node as a full
+    /// bottom-up refresh would, bit for bit, through spikes (traces), refractory periods and
+    /// silencing (θ to +∞ and back).
+    #[test]
+    fn refresh_up_stops_only_where_nothing_above_changes() {
+        let net = standard_network(600, 4).unwrap().network;
+        let n = net.neurons();
+        let spans = Spans::new(&net, &vec![false; n]);
+        let mut forest = Forest::build(&net, &spans);
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let key = |nd: &Node| [nd.theta_min, nd.trace_min, nd.trace_max].map(f64::to_bits);
+        for step in 0..3000 {
+            let i = rng.gen_range(0..n);
+            let t = 1e-3 * step as f64;
+            if rng.gen_bool(0.7) {
+                forest.on_spike(i, rng.gen_range(0.1..2.0), t, rng.gen_bool(0.8));
+            } else {
+                forest.set_eligible(i, rng.gen_bool(0.5));
+            }
+            let tree = &forest.trees[0];
+            let mut full = tree.clone();
+            full.refresh_all();
+            for (a, b) in tree.nodes.iter().zip(&full.nodes) {
+                assert_eq!(key(a), key(b), "step {step}: a node is stale");
+            }
+        }
     }
 
     /// The nodes and leaf runs a wide window seeds the search with make up its ranges
