@@ -261,6 +261,9 @@ impl Forest {
             };
             let len = ids.len();
             t.split(&cone_dirs, &th, &mut ids, 0, len, NONE);
+            // Freed before the per-position arrays are built: at N = 1e5 it is 1.6 MB of the
+            // peak memory.
+            drop(cone_dirs);
             t.dirs = ids
                 .iter()
                 .flat_map(|&i| unit[i as usize * d..(i as usize + 1) * d].to_vec())
@@ -1121,12 +1124,18 @@ impl Arcs {
             return None;
         }
         let (x, y) = tree.span_dirs.split_at(n);
-        let exact: Vec<f64> = (0..n).map(|p| y[p].atan2(x[p])).collect();
-        if exact.windows(2).any(|w| w[0].is_nan() || w[0] > w[1]) {
-            return None;
+        // In order, or no arcs (without a list of the f64 angles: 0.8 MB of the peak at
+        // N = 1e5). Rounding is monotone, so the f32 angles stay in order.
+        let mut angle = Vec::with_capacity(n);
+        let mut prev = f64::NEG_INFINITY;
+        for p in 0..n {
+            let a = y[p].atan2(x[p]);
+            if prev.is_nan() || prev > a {
+                return None;
+            }
+            angle.push(a as f32);
+            prev = a;
         }
-        // Rounding is monotone, so the f32 angles stay in order.
-        let angle = exact.iter().map(|&a| a as f32).collect();
         let norms = (0..n).map(|p| x[p].hypot(y[p]));
         let unit_range = norms.fold((f64::INFINITY, 0.0f64), |(lo, hi), v| {
             (lo.min(v), hi.max(v))
