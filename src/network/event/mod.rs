@@ -411,7 +411,7 @@ impl OwnBounds<'_> {
         }
         let reset = self.state.reset_term(net, i, t);
         let m = (EventSim::margin_given_reset(net, self.z_read, i, reset) + slack).min(0.0);
-        let curv = readout_dot(net, i, self.a_read) / net.readout_norms()[i] + drift;
+        let curv = EventSim::curvature_with(net, self.a_read, i, drift);
         let slope = EventSim::slope_with(net, self.v_read, i, reset);
         Some(quadratic_root(m, slope, curv))
     }
@@ -875,8 +875,9 @@ impl EventSim {
         self.net.uf_norm() * wn * 1e-10 * (1.0 + 1e-9)
     }
 
-    /// w = F z + b for z = `z`, returns (‖w‖, ‖Uᵀw‖).
-    fn velocity(&mut self, z_index: Option<usize>) -> (f64, f64) {
+    /// w = F z + b for z = `z` and its readout `v_read` = Uᵀw; returns ‖w‖ (‖Uᵀw‖ is the
+    /// caller's to take: the refinement does not need it).
+    fn velocity(&mut self, z_index: Option<usize>) -> f64 {
         self.w_current = z_index.is_none();
         let z = match z_index {
             Some(k) => &self.states[k],
@@ -885,10 +886,7 @@ impl EventSim {
         self.flow
             .velocity(z.as_slice(), self.b.as_slice(), self.w.as_mut_slice());
         Self::read(&self.basis, &self.w, &mut self.v_read);
-        (
-            kernels::norm(self.w.as_slice()),
-            kernels::norm(self.v_read.as_slice()),
-        )
+        kernels::norm(self.w.as_slice())
     }
 
     /// One substep from the current time: choose a length, prove the non-candidates safe
@@ -916,7 +914,8 @@ impl EventSim {
         if !std::mem::take(&mut self.z_read_current) {
             self.update_z_read();
         }
-        let (wn, vn) = self.velocity(None);
+        let wn = self.velocity(None);
+        let vn = kernels::norm(self.v_read.as_slice());
         let (drift, spread) = self.curvature(wn, full);
         // The dense path's common curvature (≥ every neuron's); the roots take each neuron's
         // own ũᵀã plus its group's drift.
@@ -1026,7 +1025,13 @@ impl EventSim {
     /// C_i = ũ_iᵀ`a_read` + `drift`, neuron i's curvature bound.
     #[inline]
     fn own_curvature(&self, i: usize, drift: f64) -> f64 {
-        readout_dot(&self.net, i, &self.a_read) / self.net.readout_norms()[i] + drift
+        Self::curvature_with(&self.net, &self.a_read, i, drift)
+    }
+
+    /// [`Self::own_curvature`] for a readout acceleration `a_read` other than the stepper's.
+    #[inline]
+    fn curvature_with(net: &LatentNetwork, a_read: &DVector<f64>, i: usize, drift: f64) -> f64 {
+        readout_dot(net, i, a_read) / net.readout_norms()[i] + drift
     }
 
     /// Step length and candidate list of a substep from the neurons' own bounds: h is the
@@ -1268,7 +1273,7 @@ impl EventSim {
             let wn = match wn.take() {
                 Some(wn) => wn,
                 None => {
-                    let (wn, _) = self.velocity(Some(0));
+                    let wn = self.velocity(Some(0));
                     Self::read(&self.basis, &self.states[0], &mut self.z_read);
                     wn
                 }
@@ -1324,7 +1329,8 @@ impl EventSim {
     /// On success z at the crossing is in `z_fire` and its time is returned.
     fn search(&mut self, s: f64, len: f64, depth: usize) -> Option<f64> {
         self.stats.root_iters += 1;
-        let (wn, v_read_norm) = self.velocity(Some(depth));
+        let wn = self.velocity(Some(depth));
+        let v_read_norm = kernels::norm(self.v_read.as_slice());
         Self::read(&self.basis, &self.states[depth], &mut self.z_read);
         let z_read_norm = kernels::norm(self.z_read.as_slice());
         let bnd = self.bound(len, wn, v_read_norm, z_read_norm);
