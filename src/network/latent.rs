@@ -324,9 +324,13 @@ impl LatentNetwork {
         Ok(LatentState {
             t_s: 0.0,
             z: z0,
-            rho: vec![0.0; n],
-            rho_t_s: vec![0.0; n],
-            last_spike_s: vec![f64::NEG_INFINITY; n],
+            spikes: vec![
+                LastSpike {
+                    rho: 0.0,
+                    t_s: f64::NEG_INFINITY,
+                };
+                n
+            ],
             silenced: vec![false; n],
             counts: vec![0; self.populations.len()],
         })
@@ -355,15 +359,22 @@ fn readout_basis(r: &DMatrix<f64>) -> DMatrix<f64> {
     DMatrix::identity(d, d)
 }
 
+/// A neuron's self-reset trace ρ as of its last spike, and that spike's time (−∞ before
+/// the first, when ρ = 0): ρ is decayed on demand, O(1) per spike.
+#[derive(Debug, Clone, Copy)]
+struct LastSpike {
+    rho: f64,
+    t_s: f64,
+}
+
 /// The state shared by the event-driven and clocked simulators.
 #[derive(Debug, Clone)]
 pub struct LatentState {
     pub(crate) t_s: f64,
     pub(crate) z: DVector<f64>,
-    // ρ_i is stored at the time it was last touched and decayed on demand (O(1) per spike).
-    rho: Vec<f64>,
-    rho_t_s: Vec<f64>,
-    last_spike_s: Vec<f64>,
+    /// Per neuron, its trace and last spike time side by side: a voltage reads both, and at
+    /// N = 1e5 each separate array was a cache miss of its own.
+    spikes: Vec<LastSpike>,
     pub(crate) silenced: Vec<bool>,
     pub(crate) counts: Vec<u64>,
 }
@@ -383,17 +394,17 @@ impl LatentState {
         &self.silenced
     }
     pub fn last_spike_s(&self, i: usize) -> f64 {
-        self.last_spike_s[i]
+        self.spikes[i].t_s
     }
 
     /// ρ_i at time t ≥ its last update.
     #[inline]
     pub(crate) fn rho_at(&self, net: &LatentNetwork, i: usize, t: f64) -> f64 {
-        let r = self.rho[i];
-        if r == 0.0 {
+        let LastSpike { rho, t_s } = self.spikes[i];
+        if rho == 0.0 {
             0.0
         } else {
-            r * (-net.pop(i).lambda_rho_per_s * (t - self.rho_t_s[i])).exp()
+            rho * (-net.pop(i).lambda_rho_per_s * (t - t_s)).exp()
         }
     }
 
@@ -411,7 +422,7 @@ impl LatentState {
     /// May neuron i fire at time t (not silenced, not refractory)?
     #[inline]
     pub(crate) fn eligible(&self, net: &LatentNetwork, i: usize, t: f64) -> bool {
-        !self.silenced[i] && t >= self.last_spike_s[i] + net.pop(i).refractory_s
+        !self.silenced[i] && t >= self.spikes[i].t_s + net.pop(i).refractory_s
     }
 
     /// V_i at the current time, given z̃ = Uᵀz.
@@ -423,9 +434,10 @@ impl LatentState {
     /// Applies a spike of neuron i at the current time.
     pub(crate) fn spike(&mut self, net: &LatentNetwork, i: usize) {
         let t = self.t_s;
-        self.rho[i] = self.rho_at(net, i, t) + 1.0;
-        self.rho_t_s[i] = t;
-        self.last_spike_s[i] = t;
+        self.spikes[i] = LastSpike {
+            rho: self.rho_at(net, i, t) + 1.0,
+            t_s: t,
+        };
         self.z.axpy(1.0, &net.jumps.column(i), 1.0);
         self.counts[net.population_of[i] as usize] += 1;
     }
