@@ -372,8 +372,7 @@ struct LastSpike {
 pub struct LatentState {
     pub(crate) t_s: f64,
     pub(crate) z: DVector<f64>,
-    /// Per neuron, its trace and last spike time side by side: a voltage reads both, and at
-    /// N = 1e5 each separate array was a cache miss of its own.
+    /// Per neuron, its trace and last spike time side by side (a voltage reads both).
     spikes: Vec<LastSpike>,
     pub(crate) silenced: Vec<bool>,
     pub(crate) counts: Vec<u64>,

@@ -568,7 +568,7 @@ fn order_bits(r: f64) -> u64 {
     (r + 0.0).to_bits()
 }
 
-/// A [`Forest::first_roots`] query: own roots (see `OwnBounds::root` in the stepper) below `horizon`,
+/// A [`Forest::first_roots`] query: own roots (`OwnBounds::root`) below `horizon`,
 /// traces at `t_rho`, at most `limits[population] + 1` kept per population.
 #[derive(Debug, Clone, Copy)]
 pub(super) struct RootQuery<'a> {
@@ -1435,7 +1435,7 @@ impl ReadoutTree {
         (along * nd.cos_a + off * nd.sin_a).min(v.zpn) + slack
     }
 
-    /// Lower bound of the own roots (see `OwnBounds::root` in the stepper) over node k, or +∞ when
+    /// Lower bound of the own roots (`OwnBounds::root`) over node k, or +∞ when
     /// none can be below the cut `c`.
     ///
     /// g(τ) = max over the node's directions of uᵀ(z̃ + τṽ) is convex, so on [0, T] it lies
@@ -1531,7 +1531,7 @@ impl ReadoutTree {
         }
     }
 
-    /// Lower bounds of the own roots (see `OwnBounds::root` in the stepper) of leaf positions lo..hi
+    /// Lower bounds of the own roots (`OwnBounds::root`) of leaf positions lo..hi
     /// into `out`, from their leaf data (no exponential), with the readouts taken in the span
     /// (Pᵀu against Pᵀz̃: d_p products, not d; the span's allowance covers what the
     /// projection leaves out). The positions go side by side through each coordinate and
