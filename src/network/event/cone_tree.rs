@@ -1738,6 +1738,13 @@ mod tests {
         });
     }
 
+    /// The forest of the `bench scn` network of n neurons (one planar tree), and n.
+    fn benchmark_forest(n: usize, seed: u64) -> (usize, Forest) {
+        let net = standard_network(n, seed).unwrap().network;
+        let spans = Spans::new(&net, &vec![false; n]);
+        (n, Forest::build(&net, &spans))
+    }
+
     fn random_vec(rng: &mut ChaCha8Rng, d: usize, norm: f64) -> Vec<f64> {
         let v: Vec<f64> = (0..d).map(|_| rng.gen_range(-1.0..1.0)).collect();
         let n = v.iter().map(|x| x * x).sum::<f64>().sqrt();
@@ -1749,10 +1756,7 @@ mod tests {
     /// silencing (θ to +∞ and back).
     #[test]
     fn refresh_up_stops_only_where_nothing_above_changes() {
-        let net = standard_network(600, 4).unwrap().network;
-        let n = net.neurons();
-        let spans = Spans::new(&net, &vec![false; n]);
-        let mut forest = Forest::build(&net, &spans);
+        let (n, mut forest) = benchmark_forest(600, 4);
         let mut rng = ChaCha8Rng::seed_from_u64(11);
         let key = |nd: &Node| [nd.theta_min, nd.trace_min, nd.trace_max].map(f64::to_bits);
         for step in 0..3000 {
@@ -1776,10 +1780,7 @@ mod tests {
     /// exactly: every position once, none outside.
     #[test]
     fn window_cover_is_exactly_its_ranges() {
-        let net = standard_network(10_000, 2).unwrap().network;
-        let n = net.neurons();
-        let spans = Spans::new(&net, &vec![false; n]);
-        let forest = Forest::build(&net, &spans);
+        let (n, forest) = benchmark_forest(10_000, 2);
         let tree = &forest.trees[0];
         // At rest with a large curvature every bound is finite, so every piece is offered.
         let zero = vec![0.0; tree.d];
@@ -1840,10 +1841,7 @@ mod tests {
     /// threshold, velocities, accelerations, drifts, traces, refractory flags and widths.
     #[test]
     fn window_leaves_out_only_positions_that_cannot_cross_by_its_reach() {
-        let net = standard_network(1600, 2).unwrap().network;
-        let n = net.neurons();
-        let spans = Spans::new(&net, &vec![false; n]);
-        let mut forest = Forest::build(&net, &spans);
+        let (n, mut forest) = benchmark_forest(1600, 2);
         let mut rng = ChaCha8Rng::seed_from_u64(7);
         let t = 0.05;
         for i in 0..n {
