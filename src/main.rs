@@ -126,6 +126,35 @@ enum BenchCommand {
         #[arg(long, default_value_t = 1e-12)]
         time_tol_s: f64,
     },
+    /// The benchmark over several N: event-mode µs per spike, the wall-time slope in N, and
+    /// the ratio to the clocked mode (forward Euler, one spike per step) at each N, from
+    /// alternating runs.
+    Sweep {
+        /// Network sizes, comma-separated.
+        #[arg(long, value_delimiter = ',', default_values_t = vec![100, 400, 1600])]
+        neurons: Vec<usize>,
+        /// Simulated time per run (s).
+        #[arg(long, default_value_t = 2.0)]
+        duration_s: f64,
+        /// Runs per N and mode (medians are reported).
+        #[arg(long, default_value_t = 3)]
+        reps: usize,
+        /// Step of the clocked runs (s); must divide the 1 ms sample period.
+        #[arg(long, default_value_t = 1e-4)]
+        dt_s: f64,
+        /// Largest N also run clocked.
+        #[arg(long, default_value_t = 1600)]
+        clocked_max: usize,
+        /// Event mode only.
+        #[arg(long)]
+        no_clocked: bool,
+        /// Seed of the random decoder directions.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// One JSON line per N and one for the slope, instead of the table.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -180,6 +209,26 @@ fn main() -> ExitCode {
             seed,
             time_tol_s,
         })) => bench_scn(neurons, duration_s, mode, dt_s, seed, time_tol_s),
+        Some(Command::Bench(BenchCommand::Sweep {
+            neurons,
+            duration_s,
+            reps,
+            dt_s,
+            clocked_max,
+            no_clocked,
+            seed,
+            json,
+        })) => {
+            let spec = spindle::network::bench::SweepSpec {
+                neurons,
+                duration_s,
+                reps,
+                seed,
+                dt_s: (!no_clocked).then_some(dt_s),
+                clocked_max,
+            };
+            bench_sweep(&spec, json)
+        }
     };
     match outcome {
         Ok(()) => ExitCode::SUCCESS,
@@ -312,6 +361,76 @@ fn plan(experiment: &std::path::Path, shards: usize, json: bool) -> Result<()> {
     println!("{:<28} {:>12} {:>6}", "point", "cost (s)", "shard");
     for p in &plan.points {
         println!("{:<28} {:>12.3} {:>6}", p.key, p.cost_s, p.shard);
+    }
+    Ok(())
+}
+
+fn bench_sweep(spec: &spindle::network::bench::SweepSpec, json: bool) -> Result<()> {
+    if let Some(&n) = spec
+        .neurons
+        .iter()
+        .find(|&&n| n == 0 || n > MAX_BENCH_NEURONS)
+    {
+        return Err(SpindleError::invalid(
+            "--neurons",
+            n,
+            format!("each must lie in 1..={MAX_BENCH_NEURONS}"),
+        ));
+    }
+    let sweep = spindle::network::bench::run_sweep(spec)?;
+    if json {
+        for row in &sweep.rows {
+            let line = serde_json::to_string(row)
+                .map_err(|e| SpindleError::Usage(format!("cannot serialise: {e}")))?;
+            println!("{line}");
+        }
+        if let Some(f) = &sweep.slope {
+            println!(
+                "{{\"wall_slope\":{},\"wall_slope_ci95\":{},\"points\":{}}}",
+                f.slope, f.slope_ci95, f.n
+            );
+        }
+        return Ok(());
+    }
+    let clocked = match spec.dt_s {
+        Some(dt) => format!("clocked = forward Euler, one spike per step, dt {dt:e} s"),
+        None => "event mode only".into(),
+    };
+    println!(
+        "bench sweep: SCN benchmark, T = {} s, {} alternating runs per N and mode (medians); {clocked}",
+        spec.duration_s, spec.reps
+    );
+    println!(
+        "{:>9} {:>10} {:>14} {:>10} {:>10} {:>15} {:>10} {:>14}",
+        "N",
+        "spikes",
+        "event wall s",
+        "µs/spike",
+        "rel_rmse",
+        "clocked wall s",
+        "rel_rmse",
+        "clocked/event"
+    );
+    for r in &sweep.rows {
+        let opt = |v: Option<f64>, f: &dyn Fn(f64) -> String| v.map_or("—".into(), f);
+        println!(
+            "{:>9} {:>10} {:>14.4} {:>10.2} {:>10.2e} {:>15} {:>10} {:>14}",
+            r.neurons,
+            r.spikes,
+            r.event_wall_s,
+            r.us_per_spike,
+            r.event_rel_rmse,
+            opt(r.clocked_wall_s, &|v| format!("{v:.4}")),
+            opt(r.clocked_rel_rmse, &|v| format!("{v:.2e}")),
+            opt(r.clocked_over_event, &|v| format!("{v:.1}×")),
+        );
+    }
+    match &sweep.slope {
+        Some(f) => println!(
+            "event wall-time slope in N over {} sizes: {:.2} ± {:.2} (95 %)",
+            f.n, f.slope, f.slope_ci95
+        ),
+        None => println!("event wall-time slope: needs three sizes or more"),
     }
     Ok(())
 }

@@ -550,3 +550,54 @@ fn pools_and_unequal_norms_in_cascades_tree_equals_scan() {
     println!("counts {:?}, longest cascade {longest}", a.counts());
     assert!(longest >= 10, "longest cascade {longest}");
 }
+
+/// `spindle bench sweep`'s rows are the single runs' numbers: spikes and errors as
+/// `run_scn_bench` gives them for each N and mode, N above `clocked_max` without a clocked
+/// column, µs per spike from the median wall, and the slope the log–log fit of those walls.
+#[test]
+fn the_sweep_reports_each_runs_numbers_and_their_fit() {
+    use spindle::analysis::fit::fit_loglog;
+    use spindle::network::bench::{run_sweep, SweepSpec};
+    let spec = SweepSpec {
+        neurons: vec![40, 80, 160],
+        duration_s: 0.3,
+        reps: 2,
+        seed: 3,
+        dt_s: Some(1e-4),
+        clocked_max: 80,
+    };
+    let sweep = run_sweep(&spec).unwrap();
+    assert_eq!(sweep.rows.len(), 3);
+    for row in &sweep.rows {
+        let n = row.neurons;
+        let ev = run_scn_bench(&BenchSpec::new(n, 0.3, Mode::Event, 3)).unwrap();
+        assert_eq!((row.spikes, row.event_rel_rmse), (ev.spikes, ev.rel_rmse));
+        let us = row.event_wall_s / row.spikes as f64 * 1e6;
+        assert!((row.us_per_spike - us).abs() <= 1e-12 * us);
+        if n <= 80 {
+            let ck =
+                run_scn_bench(&BenchSpec::new(n, 0.3, Mode::Clocked { dt_s: 1e-4 }, 3)).unwrap();
+            assert_eq!(row.clocked_rel_rmse, Some(ck.rel_rmse));
+            assert!(row.clocked_over_event.unwrap() > 0.0);
+        } else {
+            assert_eq!((row.clocked_wall_s, row.clocked_over_event), (None, None));
+        }
+    }
+    let xs: Vec<f64> = sweep.rows.iter().map(|r| r.neurons as f64).collect();
+    let ys: Vec<f64> = sweep.rows.iter().map(|r| r.event_wall_s).collect();
+    assert_eq!(
+        sweep.slope.unwrap().slope,
+        fit_loglog(&xs, &ys).unwrap().slope
+    );
+
+    let none = SweepSpec {
+        neurons: vec![],
+        ..spec.clone()
+    };
+    assert!(run_sweep(&none)
+        .unwrap_err()
+        .to_string()
+        .contains("neurons"));
+    let zero = SweepSpec { reps: 0, ..spec };
+    assert!(run_sweep(&zero).unwrap_err().to_string().contains("reps"));
+}

@@ -23,6 +23,7 @@ use serde::Serialize;
 use super::clocked::ClockedSim;
 use super::event::{CandidateSearch, EventOptions, EventSim};
 use super::latent::{CompiledScn, Scn, ScnInput};
+use crate::analysis::fit::{fit_loglog, LogLogFit};
 use crate::error::{Result, SpindleError};
 use crate::record::spikes::SpikeRecorder;
 
@@ -282,4 +283,106 @@ pub fn run_scn_bench(spec: &BenchSpec) -> Result<BenchResult> {
 pub fn bench_json_line(spec: &BenchSpec) -> Result<String> {
     let r = run_scn_bench(spec)?;
     serde_json::to_string(&r).map_err(|e| SpindleError::Usage(format!("cannot serialise: {e}")))
+}
+
+/// `spindle bench sweep`: the benchmark over several N, each N run `reps` times in the event
+/// mode and, up to `clocked_max` neurons, as many times clocked (forward Euler, one spike per
+/// step, at `dt_s`), the two alternating so that a drifting machine moves both alike.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SweepSpec {
+    pub neurons: Vec<usize>,
+    pub duration_s: f64,
+    pub reps: usize,
+    pub seed: u64,
+    /// Step of the clocked runs; `None`: event mode only.
+    pub dt_s: Option<f64>,
+    /// Largest N run clocked (its cost grows as N per step).
+    pub clocked_max: usize,
+}
+
+/// One N of a [`SweepSpec`]: medians over the repetitions.
+#[derive(Debug, Clone, Serialize)]
+pub struct SweepRow {
+    pub neurons: usize,
+    pub spikes: u64,
+    pub event_wall_s: f64,
+    pub us_per_spike: f64,
+    pub event_rel_rmse: f64,
+    pub clocked_wall_s: Option<f64>,
+    pub clocked_rel_rmse: Option<f64>,
+    /// Median over the repetitions of clocked wall / event wall, each pair run back to back.
+    pub clocked_over_event: Option<f64>,
+}
+
+/// A sweep's rows and the event mode's wall-time slope in N (with three N or more).
+#[derive(Debug, Clone)]
+pub struct Sweep {
+    pub rows: Vec<SweepRow>,
+    pub slope: Option<LogLogFit>,
+}
+
+fn median(v: &[f64]) -> f64 {
+    crate::analysis::intervals::median_interval(v).map_or(f64::NAN, |e| e.estimate)
+}
+
+pub fn run_sweep(spec: &SweepSpec) -> Result<Sweep> {
+    if spec.neurons.is_empty() {
+        return Err(SpindleError::invalid(
+            "neurons",
+            "[]",
+            "name at least one N",
+        ));
+    }
+    if spec.reps == 0 {
+        return Err(SpindleError::invalid("reps", 0, "must be ≥ 1"));
+    }
+    let mut rows = Vec::with_capacity(spec.neurons.len());
+    for &n in &spec.neurons {
+        let event = BenchSpec::new(n, spec.duration_s, Mode::Event, spec.seed);
+        let clocked = spec
+            .dt_s
+            .filter(|_| n <= spec.clocked_max)
+            .map(|dt_s| BenchSpec::new(n, spec.duration_s, Mode::Clocked { dt_s }, spec.seed));
+        let (mut ev, mut ck) = (Vec::new(), Vec::new());
+        for rep in 0..spec.reps {
+            // Alternate which goes first.
+            if rep % 2 == 1 {
+                if let Some(c) = &clocked {
+                    ck.push(run_scn_bench(c)?);
+                }
+            }
+            ev.push(run_scn_bench(&event)?);
+            if rep % 2 == 0 {
+                if let Some(c) = &clocked {
+                    ck.push(run_scn_bench(c)?);
+                }
+            }
+        }
+        let walls = |rs: &[BenchResult]| rs.iter().map(|r| r.wall_s).collect::<Vec<_>>();
+        let event_wall_s = median(&walls(&ev));
+        let spikes = ev[0].spikes;
+        let ratios: Vec<f64> = ck
+            .iter()
+            .zip(&ev)
+            .map(|(c, e)| c.wall_s / e.wall_s)
+            .collect();
+        rows.push(SweepRow {
+            neurons: n,
+            spikes,
+            event_wall_s,
+            us_per_spike: event_wall_s / spikes.max(1) as f64 * 1e6,
+            event_rel_rmse: ev[0].rel_rmse,
+            clocked_wall_s: (!ck.is_empty()).then(|| median(&walls(&ck))),
+            clocked_rel_rmse: ck.first().map(|r| r.rel_rmse),
+            clocked_over_event: (!ratios.is_empty()).then(|| median(&ratios)),
+        });
+    }
+    let xs: Vec<f64> = rows.iter().map(|r| r.neurons as f64).collect();
+    let ys: Vec<f64> = rows.iter().map(|r| r.event_wall_s).collect();
+    let slope = if rows.len() >= 3 {
+        Some(fit_loglog(&xs, &ys)?)
+    } else {
+        None
+    };
+    Ok(Sweep { rows, slope })
 }
