@@ -11,6 +11,8 @@ compile_network(plant, network, ...)    the compiled spiking network's arrays
 run(config, out, threads)               run an experiment config, return its ``Run``
 load(folder)                            read a run folder
 to_nir(network)                         the compiled network as a ``nir.NIRGraph``
+bench_scn(neurons, duration_s, ...)     one run of the SCN benchmark, as ``spindle bench scn``
+bench_sweep(neurons, ...)               the benchmark over several N, as ``spindle bench sweep``
 
 Errors raise ``spindle.SpindleError`` with the message the command line prints. Runs release
 the GIL, and Ctrl-C stops them (``KeyboardInterrupt``) without leaving a half-written folder.
@@ -37,6 +39,8 @@ __all__ = [
     "run",
     "load",
     "to_nir",
+    "bench_scn",
+    "bench_sweep",
     "__version__",
 ]
 
@@ -251,3 +255,53 @@ def run(
 
 
 from ._nir import to_nir  # noqa: E402  (needs the functions above)
+
+
+def bench_scn(
+    neurons: int = 400,
+    duration_s: float = 10.0,
+    mode: str = "event",
+    dt_s: float = 1e-4,
+    seed: int = 1,
+    time_tol_s: float = 1e-12,
+) -> Dict[str, Any]:
+    """One run of the standard SCN tracking benchmark, as ``spindle bench scn --json`` prints it.
+
+    The 2-D system of Boerlin et al. (2013) tracked by ``neurons`` neurons (‖Γ_i‖ = 3/N,
+    decoder angles seeded), for ``duration_s`` simulated seconds. ``mode`` is ``"event"``
+    (exact spike times, to ``time_tol_s``) or ``"clocked"`` (forward Euler, one spike per
+    step of ``dt_s``; ``dt_s`` must divide the 1 ms readout period).
+
+    Returns
+    -------
+    dict with ``spikes``, ``rel_rmse`` (x̂ against the exact x at 1 ms samples, t ≥ T/10),
+    ``wall_s`` (the simulation loop alone), ``peak_rss_mb``, ``rate_hz`` and the engine's
+    counters (``substeps``, ``voltage_evals``, ``root_iters``, ``tree_nodes``,
+    ``window_hits``). Everything but ``wall_s`` and ``peak_rss_mb`` equals the CLI's output
+    for the same arguments.
+    """
+    return _native.bench_scn(neurons, duration_s, mode, dt_s, seed, time_tol_s)
+
+
+def bench_sweep(
+    neurons: List[int],
+    duration_s: float = 2.0,
+    reps: int = 3,
+    dt_s: Optional[float] = 1e-4,
+    clocked_max: int = 1600,
+    seed: int = 1,
+) -> Dict[str, Any]:
+    """The benchmark over several N, as ``spindle bench sweep --json``.
+
+    Each N runs ``reps`` times in the event mode and, up to ``clocked_max`` neurons, as often
+    clocked at ``dt_s`` (``None``: event mode only), the two alternating.
+
+    Returns
+    -------
+    dict with ``rows`` (one dict per N: ``neurons``, ``spikes``, ``event_wall_s`` (median),
+    ``us_per_spike``, ``event_rel_rmse``, ``clocked_wall_s``, ``clocked_rel_rmse``,
+    ``clocked_over_event``; the clocked keys are ``None`` above ``clocked_max``) and
+    ``wall_slope`` with ``wall_slope_ci95``: the event wall time's log–log slope in N and the
+    half-width of its 95 % interval (``None`` with fewer than three N).
+    """
+    return _native.bench_sweep(list(neurons), duration_s, reps, dt_s, clocked_max, seed)

@@ -378,6 +378,70 @@ fn run_config(
     Ok((folder, finished.summary_text, finished.complete))
 }
 
+/// One run of the SCN tracking benchmark as `spindle bench scn` prints it, as a dict.
+#[pyfunction]
+#[pyo3(signature = (neurons=400, duration_s=10.0, mode="event", dt_s=1e-4, seed=1, time_tol_s=1e-12))]
+fn bench_scn<'py>(
+    py: Python<'py>,
+    neurons: usize,
+    duration_s: f64,
+    mode: &str,
+    dt_s: f64,
+    seed: u64,
+    time_tol_s: f64,
+) -> PyResult<Bound<'py, PyAny>> {
+    use spindle::network::bench::{run_scn_bench, BenchSpec, Mode};
+    let mode = match mode {
+        "event" => Mode::Event,
+        "clocked" => Mode::Clocked { dt_s },
+        other => {
+            return Err(SpindleError::new_err(format!(
+                "invalid parameter `mode` = {other:?}: must be \"event\" or \"clocked\""
+            )))
+        }
+    };
+    let spec = BenchSpec {
+        time_tol_s,
+        ..BenchSpec::new(neurons, duration_s, mode, seed)
+    };
+    let result = py.detach(|| run_scn_bench(&spec)).map_err(err)?;
+    json_to_py(py, &serde_json::to_value(&result).map_err(ser_err)?)
+}
+
+/// `spindle bench sweep --json` as a dict: its rows and the event wall-time slope.
+#[pyfunction]
+#[pyo3(signature = (neurons, duration_s=2.0, reps=3, dt_s=Some(1e-4), clocked_max=1600, seed=1))]
+fn bench_sweep<'py>(
+    py: Python<'py>,
+    neurons: Vec<usize>,
+    duration_s: f64,
+    reps: usize,
+    dt_s: Option<f64>,
+    clocked_max: usize,
+    seed: u64,
+) -> PyResult<Bound<'py, PyAny>> {
+    use spindle::network::bench::{run_sweep, SweepSpec};
+    let spec = SweepSpec {
+        neurons,
+        duration_s,
+        reps,
+        seed,
+        dt_s,
+        clocked_max,
+    };
+    let sweep = py.detach(|| run_sweep(&spec)).map_err(err)?;
+    let value = serde_json::json!({
+        "rows": serde_json::to_value(&sweep.rows).map_err(ser_err)?,
+        "wall_slope": sweep.slope.map(|f| f.slope),
+        "wall_slope_ci95": sweep.slope.map(|f| f.slope_ci95),
+    });
+    json_to_py(py, &value)
+}
+
+fn ser_err(e: serde_json::Error) -> PyErr {
+    SpindleError::new_err(format!("cannot serialise: {e}"))
+}
+
 /// The native module; `spindle/__init__.py` re-exports it with docstrings.
 #[pymodule]
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -387,5 +451,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(compile_network, m)?)?;
     m.add_function(wrap_pyfunction!(json_to_toml, m)?)?;
     m.add_function(wrap_pyfunction!(run_config, m)?)?;
+    m.add_function(wrap_pyfunction!(bench_scn, m)?)?;
+    m.add_function(wrap_pyfunction!(bench_sweep, m)?)?;
     Ok(())
 }

@@ -250,3 +250,34 @@ except KeyboardInterrupt:
     assert r.stdout.startswith("interrupted after"), (r.stdout, r.stderr)
     assert float(r.stdout.split()[-1]) < 20
     assert not (out / "comparison.json").exists()
+
+
+def test_bench_scn_equals_the_cli(cli):
+    out = subprocess.run(
+        [str(cli), "bench", "scn", "--neurons", "60", "--duration-s", "0.3", "--seed", "2"],
+        check=True, capture_output=True, text=True,
+    ).stdout
+    ref = json.loads(out)
+    got = spindle.bench_scn(neurons=60, duration_s=0.3, seed=2)
+    for key in ("spikes", "rel_rmse", "substeps", "root_iters", "voltage_evals", "time_tol_s"):
+        assert got[key] == ref[key], key
+    clocked = spindle.bench_scn(60, 0.3, mode="clocked", dt_s=2e-4, seed=2)
+    assert clocked["mode"] == "clocked" and clocked["dt_s"] == 2e-4
+    assert clocked["time_tol_s"] is None and clocked["rel_rmse"] != got["rel_rmse"]
+    with pytest.raises(spindle.SpindleError, match="mode"):
+        spindle.bench_scn(60, 0.3, mode="euler")
+    with pytest.raises(spindle.SpindleError, match="dt_s"):
+        spindle.bench_scn(60, 0.3, mode="clocked", dt_s=3e-4)
+
+
+def test_bench_sweep_rows_are_the_single_runs():
+    sweep = spindle.bench_sweep([30, 60, 120], duration_s=0.2, reps=1, clocked_max=60, seed=4)
+    rows = sweep["rows"]
+    assert [r["neurons"] for r in rows] == [30, 60, 120]
+    for r in rows:
+        single = spindle.bench_scn(r["neurons"], 0.2, seed=4)
+        assert (r["spikes"], r["event_rel_rmse"]) == (single["spikes"], single["rel_rmse"])
+    assert rows[2]["clocked_wall_s"] is None and rows[0]["clocked_over_event"] > 0
+    assert sweep["wall_slope"] is not None and sweep["wall_slope_ci95"] > 0
+    with pytest.raises(spindle.SpindleError, match="neurons"):
+        spindle.bench_sweep([])
