@@ -366,17 +366,6 @@ fn plan(experiment: &std::path::Path, shards: usize, json: bool) -> Result<()> {
 }
 
 fn bench_sweep(spec: &spindle::network::bench::SweepSpec, json: bool) -> Result<()> {
-    if let Some(&n) = spec
-        .neurons
-        .iter()
-        .find(|&&n| n == 0 || n > MAX_BENCH_NEURONS)
-    {
-        return Err(SpindleError::invalid(
-            "--neurons",
-            n,
-            format!("each must lie in 1..={MAX_BENCH_NEURONS}"),
-        ));
-    }
     let sweep = spindle::network::bench::run_sweep(spec)?;
     if json {
         for row in &sweep.rows {
@@ -385,10 +374,9 @@ fn bench_sweep(spec: &spindle::network::bench::SweepSpec, json: bool) -> Result<
             println!("{line}");
         }
         if let Some(f) = &sweep.slope {
-            println!(
-                "{{\"wall_slope\":{},\"wall_slope_ci95\":{},\"points\":{}}}",
-                f.slope, f.slope_ci95, f.n
-            );
+            let line = serde_json::to_string(f)
+                .map_err(|e| SpindleError::Usage(format!("cannot serialise: {e}")))?;
+            println!("{line}");
         }
         return Ok(());
     }
@@ -428,15 +416,12 @@ fn bench_sweep(spec: &spindle::network::bench::SweepSpec, json: bool) -> Result<
     match &sweep.slope {
         Some(f) => println!(
             "event wall-time slope in N over {} sizes: {:.2} ± {:.2} (95 %)",
-            f.n, f.slope, f.slope_ci95
+            f.points, f.wall_slope, f.wall_slope_ci95
         ),
         None => println!("event wall-time slope: needs three sizes or more"),
     }
     Ok(())
 }
-
-/// Largest benchmark network (a recurrent layer of 10⁷ neurons needs ~1 GB).
-const MAX_BENCH_NEURONS: usize = 10_000_000;
 
 fn bench_scn(
     neurons: usize,
@@ -447,20 +432,6 @@ fn bench_scn(
     time_tol_s: f64,
 ) -> Result<()> {
     use spindle::network::bench::{bench_json_line, BenchSpec, Mode};
-    if neurons == 0 || neurons > MAX_BENCH_NEURONS {
-        return Err(SpindleError::invalid(
-            "--neurons",
-            neurons,
-            format!("must lie in 1..={MAX_BENCH_NEURONS}"),
-        ));
-    }
-    if !(duration_s.is_finite() && duration_s > 0.0 && duration_s <= 1e5) {
-        return Err(SpindleError::invalid(
-            "--duration-s",
-            duration_s,
-            "must lie in (0, 1e5] s",
-        ));
-    }
     let mode = match mode {
         BenchMode::Event => Mode::Event,
         BenchMode::Clocked => Mode::Clocked { dt_s },

@@ -344,6 +344,9 @@ fn bad_input_is_rejected_with_the_field_named() {
     assert!(err_text(line(10, 0.1, Mode::Clocked { dt_s: 3e-4 })).contains("dt_s"));
     assert!(err_text(line(0, 0.1, Mode::Event)).contains("neurons"));
     assert!(err_text(line(10, -1.0, Mode::Event)).contains("duration_s"));
+    // The limits the CLI, `bench sweep` and Python share (checked before any allocation).
+    assert!(err_text(line(10_000_001, 0.1, Mode::Event)).contains("neurons"));
+    assert!(err_text(line(10, 2e5, Mode::Event)).contains("duration_s"));
     let loose = BenchSpec {
         time_tol_s: -1e-9,
         ..BenchSpec::new(10, 0.1, Mode::Event, 1)

@@ -586,7 +586,7 @@ fn the_sweep_reports_each_runs_numbers_and_their_fit() {
     let xs: Vec<f64> = sweep.rows.iter().map(|r| r.neurons as f64).collect();
     let ys: Vec<f64> = sweep.rows.iter().map(|r| r.event_wall_s).collect();
     assert_eq!(
-        sweep.slope.unwrap().slope,
+        sweep.slope.unwrap().wall_slope,
         fit_loglog(&xs, &ys).unwrap().slope
     );
 

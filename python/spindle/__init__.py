@@ -301,7 +301,8 @@ def bench_sweep(
     dict with ``rows`` (one dict per N: ``neurons``, ``spikes``, ``event_wall_s`` (median),
     ``us_per_spike``, ``event_rel_rmse``, ``clocked_wall_s``, ``clocked_rel_rmse``,
     ``clocked_over_event``; the clocked keys are ``None`` above ``clocked_max``) and
-    ``wall_slope`` with ``wall_slope_ci95``: the event wall time's log–log slope in N and the
-    half-width of its 95 % interval (``None`` with fewer than three N).
+    ``slope``: ``wall_slope``, ``wall_slope_ci95`` and ``points``, the event wall time's
+    log–log slope in N, the half-width of its 95 % interval and the sizes fitted (``None``
+    with fewer than three N).
     """
     return _native.bench_sweep(list(neurons), duration_s, reps, dt_s, clocked_max, seed)

@@ -430,12 +430,7 @@ fn bench_sweep<'py>(
         clocked_max,
     };
     let sweep = py.detach(|| run_sweep(&spec)).map_err(err)?;
-    let value = serde_json::json!({
-        "rows": serde_json::to_value(&sweep.rows).map_err(ser_err)?,
-        "wall_slope": sweep.slope.map(|f| f.slope),
-        "wall_slope_ci95": sweep.slope.map(|f| f.slope_ci95),
-    });
-    json_to_py(py, &value)
+    json_to_py(py, &serde_json::to_value(&sweep).map_err(ser_err)?)
 }
 
 fn ser_err(e: serde_json::Error) -> PyErr {

@@ -278,6 +278,6 @@ def test_bench_sweep_rows_are_the_single_runs():
         single = spindle.bench_scn(r["neurons"], 0.2, seed=4)
         assert (r["spikes"], r["event_rel_rmse"]) == (single["spikes"], single["rel_rmse"])
     assert rows[2]["clocked_wall_s"] is None and rows[0]["clocked_over_event"] > 0
-    assert sweep["wall_slope"] is not None and sweep["wall_slope_ci95"] > 0
+    assert sweep["slope"]["points"] == 3 and sweep["slope"]["wall_slope_ci95"] > 0
     with pytest.raises(spindle.SpindleError, match="neurons"):
         spindle.bench_sweep([])

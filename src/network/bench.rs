@@ -23,7 +23,7 @@ use serde::Serialize;
 use super::clocked::ClockedSim;
 use super::event::{CandidateSearch, EventOptions, EventSim};
 use super::latent::{CompiledScn, Scn, ScnInput};
-use crate::analysis::fit::{fit_loglog, LogLogFit};
+use crate::analysis::fit::fit_loglog;
 use crate::error::{Result, SpindleError};
 use crate::record::spikes::SpikeRecorder;
 
@@ -198,12 +198,31 @@ fn sample_readout(
 
 /// Runs the benchmark: builds the network (not timed), simulates with readout samples every
 /// 1 ms (timed), and scores against the exact solution.
+/// Largest benchmark network (a recurrent layer of 10⁷ neurons needs ~1 GB).
+pub const MAX_BENCH_NEURONS: usize = 10_000_000;
+/// Longest benchmark run, s.
+pub const MAX_BENCH_DURATION_S: f64 = 1e5;
+
+fn check_neurons(n: usize) -> Result<()> {
+    if n == 0 || n > MAX_BENCH_NEURONS {
+        return Err(SpindleError::invalid(
+            "neurons",
+            n,
+            format!("must lie in 1..={MAX_BENCH_NEURONS}"),
+        ));
+    }
+    Ok(())
+}
+
 pub fn run_scn_bench(spec: &BenchSpec) -> Result<BenchResult> {
-    if !(spec.duration_s.is_finite() && spec.duration_s >= SAMPLE_DT_S) {
+    check_neurons(spec.neurons)?;
+    if !(spec.duration_s.is_finite()
+        && (SAMPLE_DT_S..=MAX_BENCH_DURATION_S).contains(&spec.duration_s))
+    {
         return Err(SpindleError::invalid(
             "duration_s",
             spec.duration_s,
-            format!("must be finite and ≥ {SAMPLE_DT_S} s"),
+            format!("must lie in [{SAMPLE_DT_S}, {MAX_BENCH_DURATION_S}] s"),
         ));
     }
     let net = standard_network(spec.neurons, spec.seed)?;
@@ -314,11 +333,21 @@ pub struct SweepRow {
     pub clocked_over_event: Option<f64>,
 }
 
-/// A sweep's rows and the event mode's wall-time slope in N (with three N or more).
-#[derive(Debug, Clone)]
+/// The event mode's wall-time slope in N: the log–log fit of the rows' median walls.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct SweepSlope {
+    pub wall_slope: f64,
+    /// Half-width of its 95 % interval.
+    pub wall_slope_ci95: f64,
+    pub points: usize,
+}
+
+/// A sweep's rows and, with three N or more, its slope (`spindle bench sweep --json` prints
+/// the rows and then the slope, one JSON line each).
+#[derive(Debug, Clone, Serialize)]
 pub struct Sweep {
     pub rows: Vec<SweepRow>,
-    pub slope: Option<LogLogFit>,
+    pub slope: Option<SweepSlope>,
 }
 
 fn median(v: &[f64]) -> f64 {
@@ -336,6 +365,10 @@ pub fn run_sweep(spec: &SweepSpec) -> Result<Sweep> {
     if spec.reps == 0 {
         return Err(SpindleError::invalid("reps", 0, "must be ≥ 1"));
     }
+    // Every N before any run, so a bad one does not wait behind the good ones.
+    for &n in &spec.neurons {
+        check_neurons(n)?;
+    }
     let mut rows = Vec::with_capacity(spec.neurons.len());
     for &n in &spec.neurons {
         let event = BenchSpec::new(n, spec.duration_s, Mode::Event, spec.seed);
@@ -345,16 +378,12 @@ pub fn run_sweep(spec: &SweepSpec) -> Result<Sweep> {
             .map(|dt_s| BenchSpec::new(n, spec.duration_s, Mode::Clocked { dt_s }, spec.seed));
         let (mut ev, mut ck) = (Vec::new(), Vec::new());
         for rep in 0..spec.reps {
-            // Alternate which goes first.
-            if rep % 2 == 1 {
-                if let Some(c) = &clocked {
-                    ck.push(run_scn_bench(c)?);
-                }
-            }
-            ev.push(run_scn_bench(&event)?);
-            if rep % 2 == 0 {
-                if let Some(c) = &clocked {
-                    ck.push(run_scn_bench(c)?);
+            // The event run first in even repetitions, second in odd ones.
+            for turn in [rep % 2, 1 - rep % 2] {
+                match (turn, &clocked) {
+                    (0, _) => ev.push(run_scn_bench(&event)?),
+                    (_, Some(c)) => ck.push(run_scn_bench(c)?),
+                    (_, None) => {}
                 }
             }
         }
@@ -380,7 +409,12 @@ pub fn run_sweep(spec: &SweepSpec) -> Result<Sweep> {
     let xs: Vec<f64> = rows.iter().map(|r| r.neurons as f64).collect();
     let ys: Vec<f64> = rows.iter().map(|r| r.event_wall_s).collect();
     let slope = if rows.len() >= 3 {
-        Some(fit_loglog(&xs, &ys)?)
+        let f = fit_loglog(&xs, &ys)?;
+        Some(SweepSlope {
+            wall_slope: f.slope,
+            wall_slope_ci95: f.slope_ci95,
+            points: f.n,
+        })
     } else {
         None
     };
