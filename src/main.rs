@@ -365,8 +365,26 @@ fn plan(experiment: &std::path::Path, shards: usize, json: bool) -> Result<()> {
     Ok(())
 }
 
+/// A benchmark parameter the library names by its field, renamed to the flag that set it.
+fn as_flag(e: SpindleError) -> SpindleError {
+    match e {
+        SpindleError::InvalidParameter {
+            field,
+            value,
+            reason,
+        } if ["neurons", "duration_s", "dt_s", "time_tol_s", "reps"].contains(&field.as_str()) => {
+            SpindleError::InvalidParameter {
+                field: format!("--{}", field.replace('_', "-")),
+                value,
+                reason,
+            }
+        }
+        other => other,
+    }
+}
+
 fn bench_sweep(spec: &spindle::network::bench::SweepSpec, json: bool) -> Result<()> {
-    let sweep = spindle::network::bench::run_sweep(spec)?;
+    let sweep = spindle::network::bench::run_sweep(spec).map_err(as_flag)?;
     if json {
         for row in &sweep.rows {
             let line = serde_json::to_string(row)
@@ -440,7 +458,7 @@ fn bench_scn(
         time_tol_s,
         ..BenchSpec::new(neurons, duration_s, mode, seed)
     };
-    println!("{}", bench_json_line(&spec)?);
+    println!("{}", bench_json_line(&spec).map_err(as_flag)?);
     Ok(())
 }
 
